@@ -6,8 +6,10 @@ a(t) = a0 cosh(n t), not a pure exponential; fitting log a = log A + log cosh(n 
 the early part of the window usable instead of biasing n low.
 
 Window rule: from t = 0 up to the first time a(t) exceeds ``upper`` * a0 (default 3),
-and never past k a = 0.5 (beyond it the mode is no longer linear).  At least 5 rows are
-required, otherwise the fit reports NaN.
+and never past k a = 0.5 (beyond it the mode is no longer linear), nor past the first
+non-finite value.  At least :data:`FIT_MIN_POINTS` rows are required in the window,
+otherwise the fit reports NaN; a diagnostics file with fewer rows than that is refused
+(:class:`rti_taichi.output.DataError`: one line naming the file).
 
 Two references.  The normal-mode rate n (Chandrasekhar) is what a run approaches only
 after the start-up transient: from rest the vorticity layer at the interface takes time to
@@ -33,6 +35,13 @@ from scipy.optimize import curve_fit
 from . import output, theory
 from .config import load_config
 
+# The cosh fit has two parameters (log A, n); below 5 rows in the window it is not
+# trusted (NaN).  A diagnostics.csv with fewer data rows than that can never give a rate,
+# so analyze refuses it outright (header only, or cut short) instead of fitting noise.
+FIT_MIN_POINTS = 5
+# the diagnostics columns analyze and its plot use
+DIAGNOSTICS_COLUMNS = ("t_star", "t", "mode_amplitude")
+
 
 def fit_growth(t: np.ndarray, a: np.ndarray, k: float, upper: float = 3.0,
                points: int | None = None) -> dict:
@@ -42,12 +51,13 @@ def fit_growth(t: np.ndarray, a: np.ndarray, k: float, upper: float = 3.0,
     a = np.asarray(a, dtype=float)
     a0 = a[0]
     limit = min(upper * a0, 0.5 / k)
-    over = np.nonzero(a > limit)[0]
+    # the window also stops at the first non-finite value (a run that blew up)
+    over = np.nonzero((a > limit) | ~np.isfinite(a) | ~np.isfinite(t))[0]
     end = over[0] if len(over) else len(a)
     if points is not None:
         end = points
     tw, aw = t[:end], a[:end]
-    if len(tw) < 5 or a0 <= 0:
+    if len(tw) < FIT_MIN_POINTS or not a0 > 0 or not np.all(aw > 0):
         return {"n": math.nan, "t_window": [math.nan, math.nan], "points": int(len(tw)),
                 "a0": float(a0)}
 
@@ -125,8 +135,11 @@ def compare_with_initial_value(cfg, t: np.ndarray, a: np.ndarray, fit: dict, k: 
 
 def analyze(run_dir: Path, upper: float = 3.0, plot: bool = True) -> dict:
     run_dir = Path(run_dir)
-    cfg = load_config(run_dir / "config.yaml")
-    rows = output.read_csv(run_dir / "diagnostics.csv")
+    cfg = load_config(run_dir / "config.yaml")            # ConfigError if garbled
+    # DataError (one line naming the file) if truncated, empty, header-only or a needed
+    # column is missing; min_rows: see FIT_MIN_POINTS
+    rows = output.read_csv(run_dir / "diagnostics.csv", required=DIAGNOSTICS_COLUMNS,
+                           min_rows=FIT_MIN_POINTS)
     t = np.array([r["t"] for r in rows])
     a = np.array([r["mode_amplitude"] for r in rows])
     k = 2 * math.pi * cfg.case.interface.mode / cfg.case.width
@@ -184,15 +197,17 @@ def _plot(run_dir, rows, fit, th, unit, cfg):
     if math.isfinite(fit["n"]):
         lo, hi = fit["t_window"]
         ax.axvspan(lo / unit, hi / unit, color="0.9", label=f"fit window, n* = {fit['n'] * unit:.3f}")
-    ax.set_ylim(0.5 * a0, max(a.max(), a0) * 2)
+    top = np.max(a[np.isfinite(a)], initial=a0)
+    if a0 > 0 and math.isfinite(top):      # (not for a run that blew up at once)
+        ax.set_ylim(0.5 * a0, max(top, a0) * 2)
     ax.set_xlabel("t* = t sqrt(g/H)")
     ax.set_ylabel("amplitude (m)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = run_dir / ".growth.png.tmp.png"
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(run_dir / "growth.png")
+    try:
+        output.save_figure(fig, run_dir / "growth.png")
+    finally:
+        plt.close(fig)
 
 
 def main_print(result: dict) -> str:

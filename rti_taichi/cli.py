@@ -1,7 +1,11 @@
 """Command line: ``rti-taichi run | analyze | render | figure | study | sweep | demo``.
 
-User errors (bad configuration, missing files, a run folder that exists) print one line
-and exit with code 2; a traceback means a bug.
+Every command ends in one line on an error, never a traceback (a traceback means a bug):
+
+* exit 2, bad input: a configuration key, a damaged or foreign file read, a run folder
+  that is not ours, exists or is in use, a checkpoint that does not match;
+* exit 1, the environment: a full disk, a read-only file system, a permission -- a run
+  keeps its last checkpoint and can be continued with ``--resume``.
 """
 from __future__ import annotations
 
@@ -12,9 +16,20 @@ from pathlib import Path
 from .config import ConfigError, load_config, parse_override, validate
 
 
-def _fail(message: str) -> int:
-    print(f"rti-taichi: error: {message}", file=sys.stderr)
-    return 2
+EXIT_USAGE, EXIT_ENVIRONMENT = 2, 1
+
+
+def _fail(message: str, code: int = EXIT_USAGE) -> int:
+    print(f"rti-taichi: error: {' '.join(str(message).split())}", file=sys.stderr)
+    return code
+
+
+def _os_message(exc: OSError) -> str:
+    """'<file>: <cause>' for an OSError (the file it names, if it names one)."""
+    cause = exc.strerror or type(exc).__name__
+    if exc.filename is not None:
+        return f"{exc.filename}: {cause}"
+    return cause
 
 
 class _Parser(argparse.ArgumentParser):
@@ -37,45 +52,43 @@ def _add_run(sub):
 
 
 def cmd_run(args) -> int:
-    from .runner import Run, RunFolderError, default_run_dir, dry_run_report, prepare_folder
+    from .runfolder import resolve
+    from .runner import Run, default_run_dir, dry_run_report, prepare_folder
+    from .runtime import threads_from_env
 
-    try:
-        if args.resume:
-            run_dir = Path(args.resume)
-            cfg_path = run_dir / "config.yaml"
-            clash = [name for name, given in (("a config file", args.config),
-                                              ("--output", args.output),
-                                              ("--overwrite", args.overwrite)) if given]
-            if clash:
-                return _fail(f"--resume takes its configuration and folder from RUN_DIR; "
-                             f"drop {' and '.join(clash)} (change keys with --set)")
-            if not cfg_path.is_file():
-                return _fail(f"--resume: {cfg_path} not found")
-            for key, _ in (parse_override(o) for o in args.overrides):
-                if key.split(".")[0] in ("case", "resolution", "name") or \
-                        key == "solver.h_over_dx":
-                    raise ConfigError(key, "cannot change in a resumed run (the checkpoint "
-                                           "holds a state of the original case); start a "
-                                           "new run instead")
-            cfg = load_config(cfg_path, args.overrides)
-        else:
-            cfg = load_config(args.config, args.overrides)
-            if args.output:
-                cfg.output.dir = args.output
-            run_dir = default_run_dir(cfg)
-        warnings = validate(cfg)
-    except ConfigError as exc:
-        return _fail(str(exc))
+    threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
+    if args.resume:
+        run_dir = Path(args.resume).expanduser()
+        cfg_path = run_dir / "config.yaml"
+        clash = [name for name, given in (("a config file", args.config),
+                                          ("--output", args.output),
+                                          ("--overwrite", args.overwrite)) if given]
+        if clash:
+            return _fail(f"--resume takes its configuration and folder from RUN_DIR; "
+                         f"drop {' and '.join(clash)} (change keys with --set)")
+        if not cfg_path.is_file():
+            return _fail(f"--resume: {cfg_path} not found")
+        from .checkpoint import is_mutable
+        for key, _ in (parse_override(o) for o in args.overrides):
+            if not is_mutable(key):
+                raise ConfigError(key, "cannot change in a resumed run (the checkpoint "
+                                       "holds a state of the original case); start a "
+                                       "new run instead")
+        cfg = load_config(cfg_path, args.overrides)
+    else:
+        cfg = load_config(args.config, args.overrides)
+        if args.output:
+            cfg.output.dir = args.output
+        run_dir = default_run_dir(cfg)
+    warnings = validate(cfg)
     for w in warnings:
         print(f"rti-taichi: warning: {w}", file=sys.stderr)
     if args.dry_run:
         print(cfg.to_yaml())
         print(dry_run_report(cfg))
         return 0
-    try:
-        lock = prepare_folder(run_dir, args.overwrite, bool(args.resume))
-    except RunFolderError as exc:
-        return _fail(str(exc))
+    lock = prepare_folder(run_dir, args.overwrite, bool(args.resume))
+    run_dir = resolve(run_dir)
     if args.quiet:
         cfg.output.progress = False
     else:
@@ -85,8 +98,9 @@ def cmd_run(args) -> int:
         try:
             return Run(cfg, run_dir, resume=bool(args.resume),
                        render=not args.no_render).execute()
-        except RunFolderError as exc:
-            return _fail(str(exc))
+        except OSError as exc:
+            return _fail(f"{_os_message(exc)}; the run stopped, its last checkpoint is "
+                         f"kept: continue with --resume {run_dir}", EXIT_ENVIRONMENT)
 
 
 def _add_render(sub):
@@ -152,25 +166,22 @@ def _add_sweep(sub):
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import SweepError, load_sweep, member_state, execute
+    from .sweep import load_sweep, member_state, execute
 
-    try:
-        sw = load_sweep(args.sweep, output_dir=args.output)
-        if args.dry_run:
-            for m in sw.members:
-                try:
-                    expected = sw.member_config(m).to_dict()
-                    note = ""
-                except ConfigError as exc:
-                    expected, note = None, f"  (will fail: {exc})"
-                state, why = member_state(m.run_dir, expected)
-                print(f"{m.name:<40s} {state:<7s} {m.run_dir}{note}")
-            print(f"{len(sw.members)} member(s); sweep folder {sw.folder}")
-            return 0
-        return execute(sw, engine=args.engine, workers=args.workers, scheduler=args.scheduler,
-                       render=args.render, threads_per_run=args.threads_per_run)
-    except (SweepError, ConfigError) as exc:
-        return _fail(str(exc))
+    sw = load_sweep(args.sweep, output_dir=args.output)
+    if args.dry_run:
+        for m in sw.members:
+            try:
+                expected = sw.member_config(m).to_dict()
+                note = ""
+            except ConfigError as exc:
+                expected, note = None, f"  (will fail: {exc})"
+            state, why = member_state(m.run_dir, expected)
+            print(f"{m.name:<40s} {state:<7s} {m.run_dir}{note}")
+        print(f"{len(sw.members)} member(s); sweep folder {sw.folder}")
+        return 0
+    return execute(sw, engine=args.engine, workers=args.workers, scheduler=args.scheduler,
+                   render=args.render, threads_per_run=args.threads_per_run)
 
 
 def _add_analyze(sub):
@@ -186,10 +197,7 @@ def cmd_analyze(args) -> int:
     run_dir = Path(args.run_dir)
     if not (run_dir / "diagnostics.csv").is_file() or not (run_dir / "config.yaml").is_file():
         return _fail(f"{run_dir} is not a run folder (no diagnostics.csv / config.yaml)")
-    try:
-        result = analyze(run_dir, upper=args.upper)
-    except ConfigError as exc:
-        return _fail(str(exc))
+    result = analyze(run_dir, upper=args.upper)
     print(main_print(result))
     print(f"wrote {run_dir / 'analysis.json'} and {run_dir / 'growth.png'}")
     return 0
@@ -209,11 +217,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The one boundary where errors become one line and an exit code."""
+    from .output import DataError
+    from .runfolder import RunFolderError
+
     args = build_parser().parse_args(argv)
     handler = {"run": cmd_run, "analyze": cmd_analyze, "sweep": cmd_sweep,
                "render": cmd_render, "figure": cmd_figure,
                "demo": cmd_demo, "study": cmd_study}[args.command]
-    return handler(args)
+    try:
+        return handler(args)
+    except (ConfigError, DataError, RunFolderError) as exc:
+        return _fail(str(exc))
+    except OSError as exc:
+        return _fail(_os_message(exc), EXIT_ENVIRONMENT)
+    except MemoryError:
+        return _fail("out of memory (lower resolution.nx or output.frame_height; "
+                     "--dry-run shows the estimate)", EXIT_ENVIRONMENT)
 
 
 if __name__ == "__main__":

@@ -19,12 +19,11 @@ diagnostics.csv, frames/, video.mp4, summary.json, ...) plus
 
 The configuration is :data:`DEMO_CONFIG` (the same as ``configs/demo.yaml`` in the
 repository, which ``rti-taichi run configs/demo.yaml`` runs without the GIF and still).
-The demo replaces its own earlier output; it refuses to empty a folder that is not a
-demo's unless ``--overwrite`` is given.
+The demo replaces its own earlier output; another run folder of this program only with
+``--overwrite``, and never a folder this program did not create (runfolder.py's rules).
 """
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -58,23 +57,16 @@ def demo_config(overrides: list[str] | None = None):
 
 
 def _is_demo_folder(path: Path) -> bool:
-    cfg = path / "config.yaml"
-    if (path / "demo.gif").exists() or (path / "still.png").exists():
-        return True
-    if cfg.is_file():
-        import yaml
+    """An earlier demo's folder: this program's demo.gif or still.png is in it."""
+    from . import output
 
-        try:
-            return (yaml.safe_load(cfg.read_text()) or {}).get("name") == "demo"
-        except yaml.YAMLError:
-            return False
-    return False
+    return output.is_own(path / "demo.gif") or output.is_own(path / "still.png")
 
 
 def write_gif_and_still(run_dir, cfg, log=print) -> tuple[Path | None, Path | None]:
     """demo.gif (every GIF_STRIDE-th frame and the last, GIF_HEIGHT px) and still.png
     (STILL_HEIGHT px, see the module docstring), re-rendered from frames/framedata_*.npz."""
-    from .figures import field_values, framedata_files, make_renderer
+    from .figures import field_values, framedata_files, make_renderer, read_state
     from .video import save_png, write_gif
 
     run_dir = Path(run_dir)
@@ -88,22 +80,22 @@ def write_gif_and_still(run_dir, cfg, log=print) -> tuple[Path | None, Path | No
     rd = make_renderer(cfg, field, GIF_HEIGHT)
     frames = []
     for f in pick:
-        with np.load(f) as z:
-            frames.append(rd.render(z["x"], z["y"], z["phase"],
-                                    field_values(z, field, cfg, field), float(z["t_star"])))
+        z = read_state(f)             # (output.load_npz: DataError naming a damaged file)
+        frames.append(rd.render(z["x"], z["y"], z["phase"],
+                                field_values(z, field, cfg, field), z["t_star"]))
     frames += [frames[-1]] * 10          # hold the final mushroom for a second
     gif = write_gif(frames, run_dir / "demo.gif", fps=GIF_FPS)
     big = make_renderer(cfg, field, STILL_HEIGHT)
     still_file = files[-1]
     for f in files:
-        with np.load(f) as z:
-            heavy = z["phase"] != 0
-            if heavy.any() and float(z["y"][heavy].min()) >= STILL_CLEARANCE * cfg.case.width:
-                still_file = f
-    with np.load(still_file) as z:
-        log(f"demo: still at t* = {float(z['t_star']):.2f}")
-        img = big.render(z["x"], z["y"], z["phase"], field_values(z, field, cfg, field),
-                         float(z["t_star"]))
+        z = read_state(f, keys=("y", "phase"))
+        heavy = z["phase"] != 0
+        if heavy.any() and float(z["y"][heavy].min()) >= STILL_CLEARANCE * cfg.case.width:
+            still_file = f
+    z = read_state(still_file)
+    log(f"demo: still at t* = {z['t_star']:.2f}")
+    img = big.render(z["x"], z["y"], z["phase"], field_values(z, field, cfg, field),
+                     z["t_star"])
     still = save_png(img, run_dir / "still.png")
     return gif, still
 
@@ -115,17 +107,19 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
     from .runtime import init_taichi
 
     t0 = time.perf_counter()
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out} exists and is not a folder")
+    from .runfolder import RunFolderError, resolve
+
+    out = Path(out).expanduser()
     if out.is_dir() and any(out.iterdir()) and not (overwrite or _is_demo_folder(out)):
-        raise FileExistsError(f"{out} exists and is not a demo folder; pass --overwrite "
-                              f"to replace it")
+        raise RunFolderError(f"{out} exists and is not a demo folder; pass --overwrite "
+                             f"to replace it")
     cfg = demo_config(overrides)
     cfg.output.dir = str(out)
     if quiet:
         cfg.output.progress = False
-    with prepare_folder(out, overwrite=True, resume=False):  # the folder's lock
+    lock = prepare_folder(out, overwrite=True, resume=False)
+    out = resolve(out)
+    with lock:  # the folder is this run's until it ends
         init_taichi()
         code = Run(cfg, out, render=True, log=log).execute()
         gif, still = write_gif_and_still(out, cfg, log=log)
@@ -149,11 +143,7 @@ def add_demo_parser(sub) -> None:
 
 
 def cmd_demo(args) -> int:
-    from .config import ConfigError
-
-    try:
-        return run_demo(args.out, overwrite=args.overwrite, quiet=args.quiet,
-                        overrides=args.overrides)
-    except (ConfigError, FileExistsError) as exc:
-        print(f"rti-taichi: error: {exc}", file=sys.stderr)
-        return 2
+    # errors (a bad --set, a folder that is not ours, a full disk) are turned into one
+    # line by cli.main
+    return run_demo(args.out, overwrite=args.overwrite, quiet=args.quiet,
+                    overrides=args.overrides)

@@ -3,8 +3,11 @@
 ``rti-taichi render RUN_DIR``
     Re-renders every saved frame (``frames/framedata_*.npz``) with another right-half
     field, pixel height or colour range, into ``RUN_DIR/rerender/`` (``frames/`` +
-    ``video.mp4`` + ``rerender.json``).  The output folder is built under a temporary
-    name and renamed into place when complete, so it is never half-written.
+    ``video.mp4`` + ``rerender.json``).  Each file is written in place atomically (so
+    none is ever half-written) and recorded as this program's; ``rerender.json`` says
+    ``"status": "incomplete"`` until the last file is written.  Nothing else in the
+    output folder is touched: stale frames of a longer earlier re-render are removed
+    only if this program wrote them (:func:`rti_taichi.output.remove_own`).
 
 ``rti-taichi figure stages RUN_DIR...``
     One column per run, one row per instant: the frame (left half particles, right half
@@ -30,10 +33,8 @@ Nothing here changes the physics data: the run folder is only read.
 """
 from __future__ import annotations
 
-import json
 import math
-import os
-import shutil
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -42,11 +43,36 @@ from typing import Sequence
 
 import numpy as np
 
+from . import output
+from .config import BOUNDS
+from .output import DataError
+
 FIELDS = ("pressure", "speed", "vorticity")
 
+# Image height bounds (px) of a re-render or a figure panel: the run's own
+# output.frame_height range (64: the caption; 4320: 8K).  Checked before anything is
+# allocated (a 200000-px frame would need tens of gigabytes).
+MIN_IMAGE_HEIGHT = int(BOUNDS["output.frame_height"].low)
+MAX_IMAGE_HEIGHT = int(BOUNDS["output.frame_height"].high)
 
-class RunDataError(Exception):
-    """A run folder lacks what is needed (a user error: one line, exit code 2)."""
+# the per-particle arrays of frame data and snapshots (all of one length when present)
+_PARTICLE_KEYS = ("x", "y", "phase", "values", "vx", "vy", "p")
+STATE_KEYS = ("t_star", "x", "y", "phase")
+
+
+class RunDataError(DataError):
+    """A run folder lacks what is needed, or an option does not fit it (a user error: one
+    line, exit code 2).  A :class:`~rti_taichi.output.DataError`, so the CLI boundary
+    turns it into one line wherever it is raised (the demo and the studies use these
+    functions too)."""
+
+
+def check_image_height(height: int, what: str = "--height") -> int:
+    """``height`` if within [MIN_IMAGE_HEIGHT, MAX_IMAGE_HEIGHT], else RunDataError."""
+    if not MIN_IMAGE_HEIGHT <= height <= MAX_IMAGE_HEIGHT:
+        raise RunDataError(f"{what} must be within {MIN_IMAGE_HEIGHT}..{MAX_IMAGE_HEIGHT} px "
+                           f"(as output.frame_height), got {height}")
+    return int(height)
 
 
 # --------------------------------------------------------------------------- run folder
@@ -89,10 +115,48 @@ def snapshot_files(run_dir) -> list[Path]:
     return sorted((Path(run_dir) / "snapshots").glob("snapshot_t*.npz"))
 
 
+def _what(path) -> str:
+    return "snapshot" if Path(path).name.startswith("snapshot") else "frame data file"
+
+
+def read_state(path, keys: tuple[str, ...] = STATE_KEYS) -> dict:
+    """The arrays of a frame-data or snapshot file (:func:`rti_taichi.output.load_npz`:
+    never unpickled), checked: ``keys`` present, ``t_star`` a finite number, the
+    per-particle arrays 1-D and of one length.  DataError naming the file otherwise."""
+    path = Path(path)
+    z = output.load_npz(path, keys=keys, what=_what(path))
+    if "t_star" in z:
+        z["t_star"] = output.finite_scalar(z, "t_star", path)
+    n = None
+    for k in _PARTICLE_KEYS:
+        if k in z:
+            a = z[k]
+            if a.ndim != 1 or (n is not None and a.shape[0] != n):
+                raise DataError(f"{path}: {k} has shape {a.shape}, expected ({n},) "
+                                f"(damaged, or not written by this program?)")
+            n = a.shape[0] if n is None else n
+    return z
+
+
+# t* of each file read so far, by (path, size, mtime): stage_panel asks for every file
+# once per requested instant, and load_npz reads whole files
+_t_star_cache: dict = {}
+
+
 def t_star_of(path) -> float:
-    """t* stored in a frame-data or snapshot file (reads only that member)."""
-    with np.load(path) as z:
-        return float(z["t_star"])
+    """t* stored in a frame-data or snapshot file (DataError if damaged)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    if key is not None and key in _t_star_cache:
+        return _t_star_cache[key]
+    t = float(read_state(path, keys=("t_star",))["t_star"])
+    if key is not None:
+        _t_star_cache[key] = t
+    return t
 
 
 # ------------------------------------------------------------------------ the fields
@@ -235,24 +299,21 @@ def _robust_max(v: np.ndarray) -> float:
     return float(np.percentile(v, 99.5)) if v.size else 0.0
 
 
-# ------------------------------------------------------------------------- atomic dirs
-def _atomic_dir(out: Path):
-    """(tmp, commit): build in ``tmp``; ``commit()`` swaps it in for ``out``."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
+# ------------------------------------------------------------------- stale frames
+_FRAME_NAME = re.compile(r"frame_(\d+)\.png")
 
-    def commit():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        if out.exists():
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old.exists():
-            shutil.rmtree(old)
-    return tmp, commit
+
+def remove_stale_frames(frames_dir: Path, n: int) -> list[Path]:
+    """Delete ``frame_K.png`` with K >= n in ``frames_dir`` -- only files this program
+    wrote (:func:`rti_taichi.output.remove_own`); returns those it had to keep."""
+    kept = []
+    if not frames_dir.is_dir():
+        return kept
+    for p in sorted(frames_dir.iterdir()):
+        m = _FRAME_NAME.fullmatch(p.name)
+        if m and int(m.group(1)) >= n and not output.remove_own(p):
+            kept.append(p)
+    return kept
 
 
 # --------------------------------------------------------------------------- rerender
@@ -278,46 +339,70 @@ def rerender_run(run_dir, field: str | None = None, image_height: int | None = N
     if not files:
         raise RunDataError(f"no frame data in {run_dir / 'frames'} (was the run made with "
                            f"--no-render or output.video: false?)")
-    height = int(image_height or cfg.output.frame_height)
-    if height < 64:
-        raise RunDataError(f"--height must be >= 64 px, got {height}")
+    if image_height is not None:
+        height = check_image_height(int(image_height), "--height")
+    else:
+        height = check_image_height(int(cfg.output.frame_height),
+                                    "the run's output.frame_height (pass --height)")
     out = Path(out) if out else run_dir / "rerender"
     if out.resolve() == run_dir.resolve() or out.resolve() == (run_dir / "frames").resolve():
         raise RunDataError(f"--out {out} would overwrite the run's own frames")
-    if out.is_dir() and any(out.iterdir()) and not (out / "rerender.json").is_file():
-        raise RunDataError(f"--out {out} exists and is not an earlier re-render (no "
-                           f"rerender.json); choose another folder")
     if out.exists() and not out.is_dir():
         raise RunDataError(f"--out {out} exists and is not a folder")
+    from .runfolder import read_marker, write_marker
+
+    fresh = not out.is_dir() or not any(out.iterdir())
+    if not fresh and not (out / "rerender.json").is_file() \
+            and read_marker(out, kind="rerender") is None:
+        raise RunDataError(f"--out {out} exists and is not an earlier re-render (no "
+                           f"rerender.json); choose another folder")
     t0 = time.perf_counter()
     vr = tuple(value_range) if value_range is not None else None
-    if vr is None and not per_frame and field in ("speed", "vorticity"):
-        top = 0.0
-        for f in files:
-            with np.load(f) as z:
-                top = max(top, _robust_max(field_values(z, field, cfg, recorded)))
+    # every frame is read once before anything is written, so that a damaged file (or
+    # one without the field) is refused with the earlier re-render left as it was
+    one_range = vr is None and not per_frame and field in ("speed", "vorticity")
+    top = 0.0
+    for k, f in enumerate(files):
+        z = read_state(f)
+        if one_range:
+            top = max(top, _robust_max(field_values(z, field, cfg, recorded)))
+        elif k == 0:
+            field_values(z, field, cfg, recorded)   # (RunDataError if the field is not there)
+    if one_range:
         top = top if top > 0 else 1.0
         vr = (0.0, top) if field == "speed" else (-top, top)
     rd = make_renderer(cfg, field, height, value_range=vr, per_frame=per_frame)
-    tmp, commit = _atomic_dir(out)
-    try:
-        pngs = []
-        for k, f in enumerate(files):
-            with np.load(f) as z:
-                vals = field_values(z, field, cfg, recorded)
-                img = rd.render(z["x"], z["y"], z["phase"], vals, float(z["t_star"]))
-            pngs.append(save_png(img, tmp / "frames" / f"frame_{k:05d}.png"))
-        encode_frames(pngs, tmp / "video.mp4", fps=fps)
-        summary = {"run_dir": str(run_dir), "field": field, "frames": len(pngs),
-                   "image_shape": list(rd.image_shape), "fps": fps,
-                   "value_range": list(vr) if vr else ("per-frame" if per_frame else
-                                                       list(rd.value_range or ())),
-                   "wall_s": round(time.perf_counter() - t0, 3)}
-        (tmp / "rerender.json").write_text(json.dumps(summary, indent=2) + "\n")
-        commit()
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    # Written in place, file by file (each atomically, through output.py, so recorded as
+    # this program's); rerender.json says "incomplete" until the end, and the old video
+    # (if this program's) goes first so that it never sits next to newer frames.
+    frames_dir = out / "frames"
+    frames_dir.mkdir(parents=True, exist_ok=True)
+    if fresh and output.owning_run_folder(frames_dir / "frame_00000.png") is None:
+        # a new folder outside any run folder (--out elsewhere, or a run made before
+        # run folders were marked): marked, so that what is written here is recorded
+        # and a later re-render may remove its own stale frames
+        write_marker(out, kind="rerender")
+    output.write_json(out / "rerender.json", {"run_dir": str(run_dir), "field": field,
+                                              "status": "incomplete"})
+    output.remove_own(out / "video.mp4")
+    pngs = []
+    for k, f in enumerate(files):
+        z = read_state(f)
+        vals = field_values(z, field, cfg, recorded)
+        img = rd.render(z["x"], z["y"], z["phase"], vals, z["t_star"])
+        pngs.append(save_png(img, frames_dir / f"frame_{k:05d}.png"))
+    encode_frames(pngs, out / "video.mp4", fps=fps)
+    kept = remove_stale_frames(frames_dir, len(pngs))
+    if kept:
+        log(f"rti-taichi: warning: {frames_dir}: kept {len(kept)} older frame(s) from "
+            f"{kept[0].name} on, not recorded as written by this program; delete them "
+            f"yourself if they are stale")
+    summary = {"run_dir": str(run_dir), "field": field, "frames": len(pngs),
+               "image_shape": list(rd.image_shape), "fps": fps,
+               "value_range": list(vr) if vr else ("per-frame" if per_frame else
+                                                   list(rd.value_range or ())),
+               "wall_s": round(time.perf_counter() - t0, 3), "status": "complete"}
+    output.write_json(out / "rerender.json", summary)
     summary["out"] = str(out)
     log(f"{len(pngs)} frames of {field} ({rd.image_shape[1]} x {rd.image_shape[0]} px) and "
         f"video.mp4 in {out} ({summary['wall_s']:.1f} s)")
@@ -345,26 +430,30 @@ def stage_panel(run_dir, cfg, t: float, renderer, field: str = "pressure") -> Pa
         cands.append((abs(t_star_of(f) - t), 1, f))
     if cands:
         _, _, best = min(cands, key=lambda c: (c[0], c[1]))
-        with np.load(best) as z:
-            vals = field_values(z, field, cfg, cfg.output.right_field
-                                if best.name.startswith("framedata") else None)
-            ts = float(z["t_star"])
-            img = renderer.render(z["x"], z["y"], z["phase"], vals, ts)
+        z = read_state(best)
+        vals = field_values(z, field, cfg, cfg.output.right_field
+                            if best.name.startswith("framedata") else None)
+        ts = z["t_star"]
+        img = renderer.render(z["x"], z["y"], z["phase"], vals, ts)
         return Panel(img, ts, best.name)
     pngs = sorted((Path(run_dir) / "frames").glob("frame_*.png"))
     if not pngs:
         raise RunDataError(f"{run_dir} has no snapshots, frame data or frames")
-    import csv
-
     diag = Path(run_dir) / "diagnostics.csv"
     if not diag.is_file():
         raise RunDataError(f"{run_dir}: frames without frame data or diagnostics.csv")
-    with open(diag, newline="") as fh:
-        times = [float(r["t_star"]) for r in csv.DictReader(fh)][: len(pngs)]
+    times = [r["t_star"] for r in output.read_csv(diag, required=("t_star",),
+                                                  min_rows=1)][: len(pngs)]
     k = int(np.argmin([abs(ts - t) for ts in times]))
     import imageio.v3 as iio
 
-    return Panel(np.asarray(iio.imread(pngs[k]))[..., :3], times[k], pngs[k].name)
+    try:
+        img = np.asarray(iio.imread(pngs[k]))
+    except (OSError, ValueError, SyntaxError) as exc:   # (Pillow's errors for bad files)
+        raise DataError(f"{pngs[k]}: damaged image ({type(exc).__name__})") from None
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise DataError(f"{pngs[k]}: not an RGB frame (shape {img.shape})")
+    return Panel(img[..., :3], times[k], pngs[k].name)
 
 
 def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), out=None,
@@ -385,6 +474,7 @@ def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), 
         raise RunDataError("figure stages needs at least one run folder")
     if not times:
         raise RunDataError("--times needs at least one value")
+    image_height = check_image_height(int(image_height), "--height")
     out = Path(out) if out else Path("renders") / "figures" / "stages.png"
     stem = out.with_suffix("") if out.suffix.lower() in (".png", ".pdf") else out
     columns = []
@@ -421,19 +511,12 @@ def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), 
     fig.tight_layout(pad=0.4, h_pad=0.6, w_pad=0.4)
     if dpi is None:
         dpi = int(min(max(iw / pw, 100), 300))
-    stem.parent.mkdir(parents=True, exist_ok=True)
     written = []
-    for ext in (".png", ".pdf"):
-        path = stem.with_name(stem.name + ext)
-        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{ext}")
-        try:
-            fig.savefig(tmp, dpi=dpi, format=ext[1:])
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        written.append(path)
-    plt.close(fig)
+    try:
+        for ext in (".png", ".pdf"):
+            written.append(output.save_figure(fig, stem.with_name(stem.name + ext), dpi=dpi))
+    finally:
+        plt.close(fig)
     log(f"wrote {written[0]} and {written[1]} ({nc} run(s) x {nr} instant(s))")
     return written
 
@@ -481,11 +564,13 @@ def cmd_render(args) -> int:
                                    f"got {args.value_range!r}")
         if not args.fps > 0:
             raise RunDataError(f"--fps must be > 0, got {args.fps}")
+        if args.height is not None:
+            check_image_height(args.height, "--height")
         if not Path(args.run_dir).is_dir():
             raise RunDataError(f"run folder {args.run_dir} not found")
         rerender_run(args.run_dir, field=args.field, image_height=args.height, value_range=vr,
                      per_frame=args.per_frame, fps=args.fps, out=args.out)
-    except RunDataError as exc:
+    except (RunDataError, DataError) as exc:
         return _fail(str(exc))
     return 0
 
@@ -511,10 +596,11 @@ def cmd_figure(args) -> int:
     try:
         if args.figure == "stages":
             times = _floats(args.times, "--times")
-            if args.height < 64:
-                raise RunDataError(f"--height must be >= 64 px, got {args.height}")
+            check_image_height(args.height, "--height")
+            if args.dpi is not None and not 10 <= args.dpi <= 1200:
+                raise RunDataError(f"--dpi must be within 10..1200, got {args.dpi}")
             stages_figure(args.run_dirs, times, out=args.out, image_height=args.height,
                           box_only=args.box_only, dpi=args.dpi)
-    except RunDataError as exc:
+    except (RunDataError, DataError) as exc:
         return _fail(str(exc))
     return 0

@@ -149,10 +149,17 @@ def write_interface_csv(path, lines: list[np.ndarray]) -> Path:
 
 
 def read_interface_csv(path) -> list[np.ndarray]:
-    text = Path(path).read_text().splitlines()[1:]
-    if not any(ln.strip() for ln in text):
+    """The polylines of an interface file; :class:`rti_taichi.output.DataError` (one line
+    naming the file) if it is missing, truncated or not such a table."""
+    from . import output
+
+    rows = output.read_csv(path, required=("segment", "x", "y"))
+    if not rows:
         return []                                     # no interface (one phase only)
-    data = np.loadtxt(text, delimiter=",", ndmin=2)
+    data = np.array([[r["segment"], r["x"], r["y"]] for r in rows], np.float64)
+    if not np.all(np.isfinite(data)) or np.any(data[:, 0] != np.round(data[:, 0])):
+        raise output.DataError(f"{path}: non-finite coordinates or a non-integer segment "
+                               f"number (damaged?)")
     seg = data[:, 0].astype(int)
     cuts = np.nonzero(np.diff(seg))[0] + 1
     return [part[:, 1:3].copy() for part in np.split(data, cuts)]
@@ -177,8 +184,9 @@ def load_or_extract(run_dir, t: float, cfg=None) -> list[np.ndarray] | None:
     if cfg is None:
         from .config import load_config
         cfg = load_config(run_dir / "config.yaml")
-    with np.load(snap) as z:
-        arrays = {k: z[k] for k in ("x", "y", "phase")}
+    from . import output
+
+    arrays = output.load_npz(snap, keys=("x", "y", "phase"), what="snapshot")
     return extract_cfg(arrays, cfg)
 
 

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import taichi as ti
 
+from .config import auto_neighbour_slots as neighbour_capacity  # noqa: F401 (one home)
 from .kernel import SUPPORT
 
 
@@ -18,13 +19,6 @@ def ghost_capacity(nx: int, ny: int, h_over_dx: float) -> int:
     plus the four corner blocks, plus periodic images of the bottom/top ghosts."""
     band = int(math.ceil(SUPPORT * h_over_dx)) + 2
     return 2 * band * (nx + ny) + 8 * band * band + 2 * band * band
-
-
-def neighbour_capacity(h_over_dx: float) -> int:
-    """Slots in the neighbour table: the lattice points in a disc of radius 3h, with room
-    for the compression a flow can produce (~40 % more)."""
-    r = SUPPORT * h_over_dx
-    return int(math.ceil(1.4 * math.pi * (r + 0.5) ** 2)) + 8
 
 
 @ti.data_oriented

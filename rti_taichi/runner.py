@@ -9,7 +9,11 @@ Run folder layout (``renders/<name>/`` or ``output.dir``)::
                        the shown field, vx, vy, p: enough to re-render)
     video.mp4          H.264 / yuv420p, encoded while the run goes (from the PNG frames
                        at the end after a --resume), closed at the end and on early stop
-    checkpoints/       ckpt_<step>.pkl every output.checkpoint_every and at the end
+    checkpoints/       ckpt_<step>.npz + .json every output.checkpoint_every and at the end
+                       (see checkpoint.py: arrays and JSON, checksummed, never pickles)
+    .rti-taichi-run.json, .rti-taichi-manifest.jsonl, .rti-taichi.lock
+                       the marker (written first), the record of every file written
+                       here, the lock (see runfolder.py)
     summary.json       n_particles, steps, wall_s, particle_steps_per_s, t_star_end, status
 
 Status values: completed, stopped_at_wall (the spike reached 2 dx above the bottom wall:
@@ -20,14 +24,10 @@ exception, i.e. a bug: recorded here, then the traceback).
 """
 from __future__ import annotations
 
-import fcntl
 import json
 import math
-import os
 import re
-import shutil
 import signal
-import socket
 import sys
 import threading
 import time
@@ -35,9 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import output
+from . import checkpoint, output
 from .config import Config
 from .diagnostics import COLUMNS, row
+from .runfolder import RunFolderError, lock_folder, prepare_folder  # noqa: F401 (re-exported)
 from .writer import BackgroundWriter
 
 EXIT_OK, EXIT_USAGE, EXIT_DIVERGED = 0, 2, 3
@@ -45,74 +46,14 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 EPS = 1e-9
 
 
-class RunFolderError(Exception):
-    """The run folder cannot be used (exists without --overwrite/--resume, etc.)."""
-
-
 def default_run_dir(cfg: Config) -> Path:
-    return Path(cfg.output.dir) if cfg.output.dir else Path("renders") / cfg.name
+    """``output.dir`` (``~`` expanded), or ``renders/<name>``."""
+    return Path(cfg.output.dir).expanduser() if cfg.output.dir else Path("renders") / cfg.name
 
 
-LOCK_NAME = ".run.lock"
-RUN_FOLDER_MARKERS = ("config.yaml", "diagnostics.csv", "summary.json", "checkpoints",
-                      LOCK_NAME)
-
-
-def lock_folder(run_dir: Path):
-    """Take the run folder's lock (an flock on ``.run.lock``, released by the kernel when
-    the process ends, however it ends: no stale locks).  Returns the open lock file, to
-    be kept for as long as the run writes; raises RunFolderError if another process
-    holds it -- two runs writing one folder would interleave checkpoints and frames."""
-    f = open(run_dir / LOCK_NAME, "a+")
-    try:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        f.seek(0)
-        owner = f.read().strip() or "another process"
-        f.close()
-        raise RunFolderError(f"output folder {run_dir} is in use by a run ({owner}); wait "
-                             f"for it to finish or stop it, or choose another folder")
-    f.seek(0)
-    f.truncate()
-    f.write(f"pid {os.getpid()} on {socket.gethostname()}\n")
-    f.flush()
-    return f
-
-
-def prepare_folder(run_dir: Path, overwrite: bool, resume: bool):
-    """Check and prepare the run folder; returns its lock (:func:`lock_folder`), which
-    the caller keeps until the run ends."""
-    if run_dir.is_dir() and (run_dir / LOCK_NAME).exists():
-        lock_folder(run_dir).close()  # busy: raises before anything is deleted
-    if run_dir.exists() and not run_dir.is_dir():
-        raise RunFolderError(f"output folder {run_dir} exists and is not a folder")
-    if run_dir.exists() and any(run_dir.iterdir()) and not (overwrite or resume):
-        raise RunFolderError(f"output folder {run_dir} exists; pass --overwrite to replace "
-                             f"it or --resume to continue it")
-    if resume:
-        if not latest_checkpoint(run_dir):
-            raise RunFolderError(f"--resume: {run_dir} has no checkpoint (the run stopped "
-                                 f"before its first one); start it again with --overwrite")
-        # temporary files of writes cut short by a kill (output.py: .NAME.XXXX.tmp;
-        # video.py: NAME.tmp-PID.png, video.partial.mp4) are never complete: drop them
-        for pattern in (".*.tmp", "*.tmp-*.*", "*.partial.mp4"):
-            for tmp in run_dir.rglob(pattern):
-                if tmp.is_file():
-                    tmp.unlink()
-        return lock_folder(run_dir)
-    if overwrite and run_dir.exists() and any(run_dir.iterdir()):
-        # --overwrite deletes a run folder, never an arbitrary folder given by mistake
-        if not any((run_dir / m).exists() for m in RUN_FOLDER_MARKERS):
-            raise RunFolderError(f"--overwrite: {run_dir} does not look like a run folder "
-                                 f"(no {', '.join(RUN_FOLDER_MARKERS)}); refusing to delete it")
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return lock_folder(run_dir)
-
-
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    ckpts = sorted((run_dir / "checkpoints").glob("ckpt_*.pkl"))
-    return ckpts[-1] if ckpts else None
+def newest_checkpoint_name(run_dir: Path) -> str | None:
+    found = checkpoint.listing(Path(run_dir) / "checkpoints")
+    return found[-1][1].name if found else None
 
 
 class Progress:
@@ -284,18 +225,16 @@ class Run:
 
     def _checkpoint(self, sim, final=False):
         t0 = time.perf_counter()
-        path = self.run_dir / "checkpoints" / f"ckpt_{sim.step_count:08d}.pkl"
         state = sim.get_state()
         state["rows"] = list(self.rows)
         state["frame_index"] = self.frame_index
-        self._submit(self._write_checkpoint, path, state)
+        self._submit(self._write_checkpoint, state)
         sim.timers.output += time.perf_counter() - t0
 
-    def _write_checkpoint(self, path: Path, state: dict):
-        output.save_checkpoint(path, state)
-        # keep the two newest: a crash during a write still leaves one complete
-        for old in sorted((self.run_dir / "checkpoints").glob("ckpt_*.pkl"))[:-2]:
-            old.unlink()
+    def _write_checkpoint(self, state: dict):
+        folder = self.run_dir / "checkpoints"
+        checkpoint.save(folder, state, self.cfg.to_dict())
+        checkpoint.rotate(folder, int(state["step"]))
 
     def _summary(self, sim, status: str, reason: str = "", wall: float = 0.0):
         steps = sim.step_count - self.start_step
@@ -309,7 +248,7 @@ class Run:
             "dt_limits": self.limit_counts,
             "ppe_iterations_mean": (self.ppe_iter_sum / steps) if steps else 0.0,
             "ppe_unconverged_steps": getattr(self, "ppe_unconverged", 0),
-            "checkpoint": ckpt.name if (ckpt := latest_checkpoint(self.run_dir)) else None,
+            "checkpoint": newest_checkpoint_name(self.run_dir),
             "timers_s": {k: round(v, 3) for k, v in sim.timers.as_dict().items()},
         }
         output.write_json(self.run_dir / "summary.json", summary)
@@ -319,9 +258,9 @@ class Run:
         name = signal.Signals(self.stop_signal).name
         if self.writer is not None:
             self.writer.drain()  # the checkpoint named below is on disk
-        ckpt = latest_checkpoint(self.run_dir)
+        ckpt = newest_checkpoint_name(self.run_dir)
         return ("interrupted", f"signal {name}; continue with --resume {self.run_dir} "
-                               f"(from {ckpt.name if ckpt else 'no checkpoint'})",
+                               f"(from {ckpt or 'no checkpoint'})",
                 EXIT_SIGNAL[self.stop_signal])
 
     def _finished(self, state: dict) -> bool:
@@ -392,10 +331,14 @@ class Run:
         cfg = self.cfg
         state = None
         if self.resume:
-            ckpt = latest_checkpoint(self.run_dir)
-            if ckpt is None:
-                raise RunFolderError(f"--resume: no checkpoint in {self.run_dir}/checkpoints")
-            state = output.load_checkpoint(ckpt)
+            found = checkpoint.latest(self.run_dir,
+                                      warn=lambda m: self.log(f"warning: {m}"))
+            if found is None:
+                raise RunFolderError(f"--resume: {self.run_dir} has no checkpoint (the run "
+                                     f"stopped before its first one); start it again with "
+                                     f"--overwrite")
+            ckpt, state = found
+            checkpoint.check_config(ckpt, state, cfg.to_dict())
             if self._finished(state):
                 return EXIT_OK
         init_taichi()
@@ -494,10 +437,10 @@ class Run:
             self.writer.drain()
         except (Diverged, NeighbourOverflow) as exc:
             out_error = self._drain_quietly()
-            ckpt = latest_checkpoint(self.run_dir)
+            ckpt = newest_checkpoint_name(self.run_dir)
             status, reason, code = "diverged", (
                 f"{getattr(exc, 'reason', exc)} at step {sim.step_count}, t* = "
-                f"{sim.t_star:.4f}; last good checkpoint {ckpt.name if ckpt else 'none'}"
+                f"{sim.t_star:.4f}; last good checkpoint {ckpt or 'none'}"
                 f"{out_error}"), EXIT_DIVERGED
             self._write_diagnostics(inline=self.writer.failed)
         except Exception as exc:
@@ -562,7 +505,7 @@ def right_values(field: str, arrays: dict, sim) -> np.ndarray:
 
 def dry_run_report(cfg: Config) -> str:
     """Derived quantities, the first time step and its limit, a memory estimate."""
-    from .config import _BYTES_PER_PARTICLE
+    from .config import resource_estimate
     d = cfg.derived()
     s = cfg.solver
     lim = {"viscous": s.viscous_coeff * d.h ** 2 / max(d.mu_heavy / d.rho_heavy,
@@ -586,10 +529,8 @@ def dry_run_report(cfg: Config) -> str:
     dt_first = first_stop / n_sub
     landing = (f"; {n_sub} equal step{'s' if n_sub > 1 else ''} to the first output at "
                f"t* = {first_stop / d.time_unit:g}" if dt_first < dt * (1 - 1e-12) else "")
-    # per particle: ~1 kB of fields + ~32 B per neighbour slot (table, PPE rows, CSR);
-    # the slots as particles.neighbour_capacity (support 3h, 40 % headroom)
-    slots = math.ceil(1.4 * math.pi * (3.0 * s.h_over_dx + 0.5) ** 2) + 8
-    mem = d.n_particles * max(_BYTES_PER_PARTICLE, 1000 + 32 * slots)
+    est = resource_estimate(cfg)
+    fh, fw = est["frame_shape"]
     lines = [
         f"particles      {d.n_particles} ({d.nx} x {d.ny}), dx = {d.dx:.5g} m, h = {d.h:.5g} m",
         f"densities      rho_light = {d.rho_light:g}, rho_heavy = {d.rho_heavy:g} kg/m^3",
@@ -599,7 +540,11 @@ def dry_run_report(cfg: Config) -> str:
         f"time unit      {d.time_unit:.5g} s per t*",
         f"first dt       {dt_first:.4g} s = {dt_first / d.time_unit:.4g} t* (limited by "
         f"{name}{landing})",
-        f"memory         about {mem / 1e6:.0f} MB of particle data (+ about 0.2 GB for "
-        f"the Taichi runtime)",
+        f"memory         about {est['memory_bytes'] / 1e6:.0f} MB of particle data and "
+        f"frame buffers ({est['neighbour_slots']} neighbour slots per particle; + about "
+        f"0.2 GB for the Taichi runtime)",
+        f"outputs        {est['diagnostics_rows']} diagnostics rows, {est['frames']} frames "
+        f"({fw} x {fh} px), {est['snapshots']} snapshots, {est['checkpoints']} "
+        f"checkpoints; about {est['disk_bytes'] / 1e6:.0f} MB on disk",
     ]
     return "\n".join(lines)

@@ -9,6 +9,27 @@ from __future__ import annotations
 import os
 
 _initialised = False
+THREADS_ENV = "RTI_TAICHI_THREADS"
+MAX_THREADS = 1024   # far above any machine's cores; a larger number is a typo
+
+
+def threads_from_env() -> int | None:
+    """The thread cap of ``RTI_TAICHI_THREADS`` (None if unset or empty); a ConfigError
+    naming the variable if it is not a whole number in [1, MAX_THREADS].  Checked by the
+    CLI before any folder is touched."""
+    from .config import ConfigError
+
+    text = os.environ.get(THREADS_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= MAX_THREADS:
+        raise ConfigError(THREADS_ENV, f"expected a whole number of threads in "
+                                       f"[1, {MAX_THREADS}], got {text[:40]!r}")
+    return n
 
 
 def init_taichi(threads: int | None = None) -> None:
@@ -23,8 +44,8 @@ def init_taichi(threads: int | None = None) -> None:
         return
     import taichi as ti
 
-    if threads is None and os.environ.get("RTI_TAICHI_THREADS"):
-        threads = int(os.environ["RTI_TAICHI_THREADS"])
+    if threads is None:
+        threads = threads_from_env()
     kwargs = dict(arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32,
                   offline_cache=True, log_level=ti.WARN)
     if threads:

@@ -181,8 +181,8 @@ def build(kind: str, folder, base_path, base_overrides: list[str],
 def _threads(threads: int | None) -> int | None:
     if threads:
         return int(threads)
-    env = os.environ.get("RTI_TAICHI_THREADS")
-    return int(env) if env and env.isdigit() and int(env) > 0 else None
+    from .runtime import threads_from_env
+    return threads_from_env()
 
 
 def run_members(st: StudyRun, workers: int = 1, threads: int | None = None,
@@ -233,10 +233,12 @@ class MemberData:
 
 
 def _read_json(path) -> dict:
+    """A JSON record (summary.json, logs/NAME.json), or {} if absent or unreadable (a
+    member without a summary has the status "missing")."""
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(output.read_text(path, "JSON record"))
         return data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
+    except ValueError:          # (output.DataError is one)
         return {}
 
 
@@ -250,7 +252,8 @@ def member_data(st: StudyRun, m) -> MemberData:
     if state == "conflict":
         return MemberData(m.name, rd, st.configs[m.name], [],
                           {"status": "conflict", "reason": why}, math.nan)
-    rows = output.read_csv(rd / "diagnostics.csv") if (rd / "diagnostics.csv").is_file() else []
+    rows = (output.read_csv(rd / "diagnostics.csv", required=("t_star",))
+            if (rd / "diagnostics.csv").is_file() else [])      # DataError if damaged
     summary = _read_json(rd / "summary.json")
     rec = _read_json(st.folder / "logs" / f"{m.name}.json")
     wall = rec.get("wall_s")
@@ -267,8 +270,8 @@ def particle_tips(md: MemberData, t: float) -> tuple[float, float]:
     snap = md.run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
     if snap.is_file():
         from .diagnostics import tips
-        with np.load(snap) as z:
-            return tips(z["y"], z["phase"])
+        z = output.load_npz(snap, keys=("y", "phase"), what="snapshot")
+        return tips(z["y"], z["phase"])
     return math.nan, math.nan
 
 
@@ -413,11 +416,8 @@ def write_report(st: StudyRun, title: str, sections: list[str], numbers: dict) -
 
 
 def _savefig(fig, path: Path) -> Path:
-    import io
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    output._atomic_write_bytes(path, buf.getvalue())
-    return path
+    """The figure as PNG at ``path`` (atomic, recorded as this program's)."""
+    return output.save_figure(fig, path, format="png")
 
 
 def _figure(*args, **kwargs):
@@ -749,17 +749,17 @@ def stage_times(md: MemberData) -> list[tuple[str, float, str]]:
 def last_state(md: MemberData) -> tuple[dict | None, str]:
     """Arrays (x, y, p, phase, t_star) of the latest saved state: a snapshot or frame
     data, whichever is later (a snapshot wins a tie: full precision)."""
-    from .figures import framedata_files, snapshot_files, t_star_of
+    from .figures import framedata_files, read_state, snapshot_files, t_star_of
 
     cands = [(t_star_of(f), 1, f) for f in snapshot_files(md.run_dir)]
     cands += [(t_star_of(f), 0, f) for f in framedata_files(md.run_dir)]
     if not cands:
         return None, ""
     t, _, f = max(cands, key=lambda c: (round(c[0], 7), c[1]))
-    with np.load(f) as z:
-        if "p" not in z.files:
-            return None, f.name
-        arr = {k: np.asarray(z[k], np.float64) for k in ("x", "y", "p", "phase")}
+    z = read_state(f, keys=("x", "y", "phase"))     # (DataError naming a damaged file)
+    if "p" not in z:
+        return None, f.name
+    arr = {k: np.asarray(z[k], np.float64) for k in ("x", "y", "p", "phase")}
     arr["t_star"] = t
     return arr, f.name
 

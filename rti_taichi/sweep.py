@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import copy
 import difflib
-import io
 import itertools
 import json
 import math
@@ -69,7 +68,8 @@ import numpy as np
 import yaml
 
 from . import output
-from .config import ConfigError, load_config, parse_override, read_yaml
+from .config import (ConfigError, check_name, load_config, parse_override, plain_name,
+                     read_yaml)
 
 SWEEP_KEYS = ("name", "base", "base_config", "grid", "members")
 SUCCESS = ("completed", "stopped_at_wall")
@@ -120,7 +120,7 @@ class Sweep:
     def member_config(self, m: Member):
         """The member's validated Config (raises ConfigError for a bad override)."""
         return load_config(data=copy.deepcopy(self.base),
-                           overrides=m.set_args() + [f"name={m.name}"])
+                           overrides=m.set_args() + [f"name={config_name(m.name)}"])
 
     def value(self, m: Member, key: str):
         """The member's value of a swept key: its override, else the base's value."""
@@ -161,6 +161,12 @@ def _labels(keys: list[str]) -> dict[str, str]:
     """Short labels for the keys in member names: the last component when unambiguous."""
     last = [k.split(".")[-1] for k in keys]
     return {k: (s if last.count(s) == 1 else k) for k, s in zip(keys, last)}
+
+
+def config_name(member: str) -> str:
+    """The member's ``name`` key: its folder name as a plain name (``=`` -> ``-``; the
+    ``+`` of an exponent dropped, so that 1e+02 reads 1e02, not 1e-02)."""
+    return plain_name(member.replace("+", "").replace("=", "-"))
 
 
 def member_name(overrides: dict, labels: dict[str, str]) -> str:
@@ -213,9 +219,10 @@ def load_sweep(path, output_dir=None) -> Sweep:
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise SweepError(f"{where}: unknown top-level key '{key}'{hint}; a sweep file has "
                              f"{', '.join(SWEEP_KEYS)}")
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not name or "/" in name:
-        raise SweepError(f"{where}: name: expected a folder-safe string, got {name!r}")
+    try:
+        name = check_name("name", data["name"]) if "name" in data else plain_name(path.stem)
+    except ConfigError as exc:
+        raise SweepError(f"{where}: {exc}") from None
 
     # base: base_config (a case file) <- base (a mapping)
     base_path = _resolve_base_path(path, data["base_config"]) if "base_config" in data else None
@@ -336,9 +343,13 @@ def member_state(run_dir: Path, expected: dict | None) -> tuple[str, str]:
         return "fresh", "new"
     if expected is None:  # invalid configuration: the run fails before touching the folder
         return "fresh", "invalid configuration"
+    from . import checkpoint
+    if checkpoint.pickles(run_dir / "checkpoints"):
+        return "conflict", (f"{run_dir.name}/checkpoints holds a pickle, which rti-taichi "
+                            f"never opens (it can run code); remove the folder to re-run")
     try:
-        stored = yaml.safe_load((run_dir / "config.yaml").read_text())
-    except (OSError, yaml.YAMLError):
+        stored = read_yaml(run_dir / "config.yaml")
+    except ConfigError:
         stored = None
     if not isinstance(stored, dict):
         return "conflict", (f"{run_dir} exists but holds no run of this sweep (no readable "
@@ -352,7 +363,7 @@ def member_state(run_dir: Path, expected: dict | None) -> tuple[str, str]:
     status = summary.get("status") if isinstance(summary, dict) else None
     if status in SUCCESS:
         return "done", status
-    has_ckpt = any((run_dir / "checkpoints").glob("ckpt_*.pkl"))
+    has_ckpt = bool(checkpoint.listing(run_dir / "checkpoints"))
     if has_ckpt and (status is None or status in RESUMABLE):
         return "resume", f"resuming ({status or 'no summary'})"
     return "fresh", f"re-running ({status or 'incomplete'})"
@@ -382,8 +393,10 @@ def _threads_here(threads):
     """Taichi threads for a member started on this host (dask: on the worker)."""
     if threads:
         return int(threads)
-    if os.environ.get("RTI_TAICHI_THREADS"):
-        return int(os.environ["RTI_TAICHI_THREADS"])
+    from .runtime import threads_from_env
+    env = threads_from_env()
+    if env:
+        return env
     return max(1, available_cores() // _dask_slots_on_this_host())
 
 
@@ -443,7 +456,7 @@ def run_member(spec: dict) -> dict:
         cmd += ["--resume", str(run_dir)]
     else:
         cmd += [spec["base_yaml"], "-o", str(run_dir), "--overwrite"]
-        for s in spec["set_args"] + [f"name={spec['name']}"]:
+        for s in spec["set_args"] + [f"name={config_name(spec['name'])}"]:
             cmd += ["--set", s]
     if not spec.get("render"):
         cmd.append("--no-render")
@@ -800,11 +813,7 @@ def write_plot(sw: Sweep, infos: list[MemberInfo]) -> Path | None:
     if groups:
         ax2.legend(fontsize=7)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    path = sw.folder / "sweep.png"
-    output._atomic_write_bytes(path, buf.getvalue())
-    return path
+    return output.save_figure(fig, sw.folder / "sweep.png")
 
 
 # ------------------------------------------------------------------- driver
@@ -824,8 +833,8 @@ def execute(sw: Sweep, engine: str = "local", workers: int | None = None,
         raise SweepError(f"--workers must be >= 1, got {workers}")
     if threads_per_run is not None and threads_per_run < 1:
         raise SweepError(f"--threads-per-run must be >= 1, got {threads_per_run}")
-    folder = sw.folder
-    folder.mkdir(parents=True, exist_ok=True)
+    from .runfolder import prepare_sweep_folder
+    folder = prepare_sweep_folder(sw.folder)
     (folder / "logs").mkdir(exist_ok=True)
     output.write_text(folder / "sweep.yaml", sw.text)
     base_yaml = folder / "base.yaml"

@@ -2,10 +2,12 @@
 
 Every writer produces its output under a temporary name in the destination directory
 and renames it into place (``os.replace``) only once the file is complete, so a crash
-never leaves a file that looks finished.  The MP4 is written as ``<stem>.partial.mp4``
-(e.g. ``video.partial.mp4``) and renamed to ``video.mp4`` by :meth:`VideoWriter.close`;
-if the ``with`` block raises, the partial file is finalised (playable, useful to look
-at a blown-up run) but *not* renamed.
+never leaves a file that looks finished.  The MP4 is written under a temporary name
+(:func:`rti_taichi.output.tmp_path`) and renamed to ``video.mp4`` by
+:meth:`VideoWriter.close`; if the ``with`` block raises, the partial file is finalised
+(playable, useful to look at a blown-up run) and renamed to ``<stem>.partial.mp4``.
+Every rename goes through :func:`rti_taichi.output.commit`, so the run folder's manifest
+knows the file is this program's.
 """
 from __future__ import annotations
 
@@ -15,12 +17,9 @@ from typing import Iterable
 
 import numpy as np
 
+from . import output
+
 __all__ = ["VideoWriter", "write_gif", "save_png", "encode_frames"]
-
-
-def _tmp_name(path: Path, tag: str = "tmp") -> Path:
-    """Temporary sibling of ``path`` keeping its suffix (the writers pick the format by it)."""
-    return path.with_name(f"{path.stem}.{tag}-{os.getpid()}{path.suffix}")
 
 
 def _as_frame(image) -> np.ndarray:
@@ -39,36 +38,21 @@ def save_png(image, path, compress_level: int = 1) -> Path:
     for these flat-coloured pictures the file is no larger."""
     import imageio.v3 as iio
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
-    try:
-        iio.imwrite(tmp, _as_frame(image), extension=".png", compress_level=compress_level)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    data = iio.imwrite("<bytes>", _as_frame(image), extension=".png",
+                       compress_level=compress_level)
+    return output.atomic_write_bytes(Path(path), data)
 
 
 def write_gif(frames: Iterable, path, fps: float = 10.0, loop: int = 0) -> Path:
     """Write an animated GIF atomically (``loop=0``: loop forever); returns the path."""
     import imageio.v3 as iio
 
-    path = Path(path)
     frames = [_as_frame(f)[..., :3] for f in frames]
     if not frames:
         raise ValueError("write_gif needs at least one frame")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
-    try:
-        iio.imwrite(tmp, np.stack(frames), extension=".gif",
-                    duration=1000.0 / float(fps), loop=loop)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    data = iio.imwrite("<bytes>", np.stack(frames), extension=".gif",
+                       duration=1000.0 / float(fps), loop=loop)
+    return output.atomic_write_bytes(Path(path), data)
 
 
 class VideoWriter:
@@ -80,9 +64,9 @@ class VideoWriter:
 
     Frames must all have the same even height and width (yuv420p); they are passed to
     ffmpeg unchanged (``macro_block_size=2``, so imageio never rescales them).
-    ``replace_existing=True`` removes a stale ``video.mp4`` left by an earlier run when
-    the writer opens, so that a crash of this run cannot leave the old, complete-looking
-    file in place.
+    ``replace_existing=True`` removes a stale ``video.mp4`` left by an earlier run of
+    this program (only if :func:`rti_taichi.output.is_own`) when the writer opens, so
+    that a crash of this run cannot leave the old, complete-looking file in place.
     """
 
     def __init__(self, path, fps: float = 20.0, codec: str = "libx264",
@@ -93,7 +77,8 @@ class VideoWriter:
         if self.path.suffix.lower() != ".mp4":
             raise ValueError(f"VideoWriter writes .mp4 files, got {self.path.name}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp_path = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix}")
+        self.partial_path = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix}")
+        self.tmp_path: Path | None = None
         self.fps = float(fps)
         self.codec = codec
         self.quality = quality
@@ -108,19 +93,22 @@ class VideoWriter:
         self.frame_shape: tuple | None = None
         self.closed = False
         self._writer = None
-        if replace_existing and self.path.exists():
-            self.path.unlink()
-        if self.tmp_path.exists():
-            self.tmp_path.unlink()
+        if replace_existing:
+            output.remove_own(self.path)
+        output.remove_own(self.partial_path)
 
     def _open(self):
         import imageio.v2 as iio2
 
+        self.tmp_path = output.tmp_path(self.path)
         self._writer = iio2.get_writer(
             str(self.tmp_path), format="FFMPEG", mode="I", fps=self.fps, codec=self.codec,
             quality=self.quality, pixelformat=self.pixelformat,
             macro_block_size=self.macro_block_size, ffmpeg_params=self.ffmpeg_params or None,
-            ffmpeg_log_level="error")
+            # quiet: ffmpeg shares our stderr, and a full disk made it print two lines
+            # of its own beside the run's one-line error (the failure itself still
+            # reaches us, as an exception from the pipe or on close)
+            ffmpeg_log_level="quiet")
 
     def write(self, frame) -> None:
         """Append one (H, W, 3) uint8 frame."""
@@ -150,17 +138,20 @@ class VideoWriter:
             return None
         self._writer.close()
         self._writer = None
-        os.replace(self.tmp_path, self.path)
-        return self.path
+        return output.commit(self.tmp_path, self.path)
 
     def abort(self) -> None:
-        """Finish the partial file (kept as ``<stem>.partial.mp4``) without renaming."""
+        """Finish the partial file and keep it as ``<stem>.partial.mp4`` (not the final
+        name: a video that looks complete must be complete)."""
         if self.closed:
             return
         self.closed = True
         if self._writer is not None:
             try:
                 self._writer.close()
+                output.commit(self.tmp_path, self.partial_path)
+            except Exception:
+                pass  # the run's own error is the one to report
             finally:
                 self._writer = None
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rti_taichi import output
+from rti_taichi import checkpoint, output
 from rti_taichi.analysis import fit_growth
 from rti_taichi.cases import initial_state
 from rti_taichi.config import load_config
@@ -53,8 +53,8 @@ def test_density_ratio_runs_stay_sane(ratio_runs, ratio):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["status"] in ("completed", "stopped_at_wall"), summary
     cfg = load_config(run / "config.yaml")
-    ckpt = sorted((run / "checkpoints").glob("ckpt_*.pkl"))[-1]
-    state = output.load_checkpoint(ckpt)
+    ckpt = checkpoint.listing(run / "checkpoints")[-1][1]
+    state = checkpoint.load(ckpt)
     x, v = state["x"], state["v"]
     assert np.all(np.isfinite(x)) and np.all(np.isfinite(v)) and np.all(np.isfinite(state["p"]))
     assert np.all((x[:, 0] >= 0) & (x[:, 0] <= cfg.case.width))

@@ -48,3 +48,13 @@ def test_partition_of_unity_on_lattice():
         # and psi is 1/dx^2 (the lattice number density) to the same accuracy
         psi = sim.st.fluid("psi")
         assert np.max(np.abs(psi * sim.d.dx ** 2 - 1.0)) < 1e-3
+
+
+def test_the_support_radius_has_one_value():
+    """config.py (no Taichi) sizes neighbour tables with the kernel's support radius."""
+    from rti_taichi import config, kernel
+    from rti_taichi.particles import neighbour_capacity
+    assert config.SUPPORT_OVER_H == kernel.SUPPORT
+    assert neighbour_capacity is config.auto_neighbour_slots
+    assert config.resource_estimate(config.default_config())["neighbour_slots"] == \
+        neighbour_capacity(1.0)

@@ -137,7 +137,9 @@ def test_video_writer_crash_leaves_no_final_file(tmp_path):
             vw.write(frame)
             raise RuntimeError("simulation blew up")
     assert not final.exists()
-    assert vw.tmp_path.exists()                 # the partial file is kept for inspection
+    assert vw.partial_path.exists()             # the partial file is kept for inspection
+    assert vw.partial_path.name == "video.partial.mp4"
+    assert not vw.tmp_path.exists()
 
 
 def test_encode_frames_from_pngs(tmp_path):

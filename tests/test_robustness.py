@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pytest
 
-from rti_taichi import output
+from rti_taichi import checkpoint, output
 from rti_taichi.config import load_config
 from rti_taichi.diagnostics import COLUMNS
 
@@ -38,7 +38,15 @@ BASE = ["--quiet", "--set", "resolution.nx=16", "--set", "time.t_end=0.4",
 N_ROWS = 21
 SNAPSHOT_KEYS = {"t_star", "x", "y", "vx", "vy", "p", "phase"}
 FRAMEDATA_KEYS = {"t_star", "x", "y", "phase", "values"}
-CKPT_KEYS = {"x", "v", "p", "t", "step", "rows", "frame_index", "ppe"}
+CKPT_KEYS = {"x", "v", "p", "t", "step", "rows", "frame_index", "ppe", "config"}
+# the SIGINT/SIGTERM/SIGKILL moments are random, but reproducible: the seed is printed
+# with every failure and can be fixed with RTI_TEST_SEED
+SEED = int(os.environ.get("RTI_TEST_SEED", random.SystemRandom().randrange(2 ** 32)))
+
+
+def rng_for(test: str) -> random.Random:
+    print(f"\n{test}: RTI_TEST_SEED={SEED}")
+    return random.Random(f"{SEED}-{test}")
 
 
 def _env(threads=1):
@@ -80,8 +88,8 @@ def summary(run_dir):
 
 
 def final_state(run_dir):
-    ckpt = sorted((run_dir / "checkpoints").glob("ckpt_*.pkl"))[-1]
-    return ckpt.name, output.load_checkpoint(ckpt)
+    ckpt = checkpoint.listing(run_dir / "checkpoints")[-1][1]
+    return ckpt.name, checkpoint.load(ckpt)
 
 
 def assert_same_result(run_dir, ref_dir):
@@ -218,20 +226,21 @@ def test_run_folder_is_protected(tmp_path, reference):
         assert len(res.stderr.strip().splitlines()) == 1 and part in res.stderr, res.stderr
     empty = tmp_path / "no_ckpt"
     empty.mkdir()
-    shutil.copy(reference / "config.yaml", empty / "config.yaml")
+    for name in ("config.yaml", output.MARKER):
+        shutil.copy(reference / name, empty / name)
     res = rti("run", "--resume", str(empty))
     assert res.returncode == 2 and "no checkpoint" in res.stderr and "--overwrite" in res.stderr
 
 
 def test_a_run_folder_in_use_is_refused(tmp_path, reference):
-    """While a run holds its folder (the flock of .run.lock), a second run may neither
+    """While a run holds its folder (the flock of its lock file), a second run may neither
     overwrite nor resume it, and nothing in it is touched; the lock goes with the
     process that held it."""
     from rti_taichi.runner import lock_folder
 
     busy = tmp_path / "busy"
     shutil.copytree(reference, busy)
-    before = {p.name: p.stat().st_mtime_ns for p in busy.rglob("*") if p.name != ".run.lock"}
+    before = {p.name: p.stat().st_mtime_ns for p in busy.rglob("*") if p.name != output.LOCK_NAME}
     held = lock_folder(busy)
     try:
         for args in (["run", *BASE, "--overwrite", "-o", str(busy)],
@@ -240,7 +249,7 @@ def test_a_run_folder_in_use_is_refused(tmp_path, reference):
             assert res.returncode == 2 and "in use" in res.stderr, res.stderr
             assert f"pid {os.getpid()}" in res.stderr
             assert len(res.stderr.strip().splitlines()) == 1
-        after = {p.name: p.stat().st_mtime_ns for p in busy.rglob("*") if p.name != ".run.lock"}
+        after = {p.name: p.stat().st_mtime_ns for p in busy.rglob("*") if p.name != output.LOCK_NAME}
         assert after == before
     finally:
         held.close()
@@ -261,7 +270,7 @@ def test_two_runs_are_bit_identical(tmp_path, reference):
 
 # ------------------------------------------------------- interruption and resume
 def test_sigint_at_a_random_step_then_resume_is_bit_identical(tmp_path, reference):
-    rng = random.Random()
+    rng = rng_for("sigint")
     k = rng.randint(2, N_ROWS - 6)
     out = tmp_path / "int"
     proc = start("run", *BASE, "--no-render", "-o", str(out))
@@ -291,7 +300,7 @@ def test_sigterm_with_frames_then_resume(tmp_path, reference):
     """Rendering on: 143, then --resume leaves frames without gaps and a video."""
     out = tmp_path / "term"
     proc = start("run", *BASE, "-o", str(out))
-    wait_rows(proc, out, random.Random().randint(3, N_ROWS - 8))
+    wait_rows(proc, out, rng_for("sigterm").randint(3, N_ROWS - 8))
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
@@ -315,19 +324,20 @@ def test_sigterm_with_frames_then_resume(tmp_path, reference):
 def check_run_folder(run_dir):
     """Every file under a final name is complete (temporary files may remain)."""
     for path in run_dir.rglob("*.npz"):
-        if path.name.startswith("."):
-            continue
+        if path.name.startswith(".") or path.parent.name == "checkpoints":
+            continue  # (checkpoints: checked below, with their checksum)
         with np.load(path) as z:
             keys = SNAPSHOT_KEYS if path.parent.name == "snapshots" else FRAMEDATA_KEYS
             assert keys <= set(z.files), path
             for key in keys - {"t_star"}:
                 assert z[key].shape[0] == N_PARTICLES, (path, key)
             assert np.isfinite(float(z["t_star"]))
-    for path in (run_dir / "checkpoints").glob("ckpt_*.pkl"):
-        state = output.load_checkpoint(path)
+    assert not checkpoint.pickles(run_dir / "checkpoints")
+    for step, path in checkpoint.listing(run_dir / "checkpoints"):
+        state = checkpoint.load(path)    # the checksum holds: complete
         assert CKPT_KEYS <= set(state), path
         assert state["x"].shape == (N_PARTICLES, 2) and state["p"].shape == (N_PARTICLES,)
-        assert int(path.stem[5:]) == state["step"]
+        assert step == state["step"]
     if (run_dir / "diagnostics.csv").exists():
         assert (run_dir / "diagnostics.csv").read_text().endswith("\n")
         rows = csv_rows(run_dir / "diagnostics.csv")
@@ -352,12 +362,12 @@ def check_run_folder(run_dir):
 def test_sigkill_never_leaves_truncated_files(tmp_path, reference):
     """SIGKILL at random moments (5 times; a checkpoint every row, frames on), each
     time continuing the same run with --resume; then resume to the end."""
-    rng = random.Random()
+    rng = rng_for("sigkill")
     out = tmp_path / "kill"
     args = [*BASE, "--set", "output.checkpoint_every=0.02"]
     kills = []
     for attempt in range(5):
-        fresh = not list((out / "checkpoints").glob("ckpt_*.pkl")) if out.exists() else True
+        fresh = not checkpoint.listing(out / "checkpoints")
         cmd = ["run", *args, "--overwrite", "-o", str(out)] if fresh else \
               ["run", "--resume", str(out), "--quiet"]
         rows_before = n_rows(out) if out.exists() and not fresh else 0
@@ -376,14 +386,15 @@ def test_sigkill_never_leaves_truncated_files(tmp_path, reference):
         proc.communicate(timeout=120)
         check_run_folder(out)
     assert kills, "no run was killed"
-    if list((out / "checkpoints").glob("ckpt_*.pkl")):
+    if checkpoint.listing(out / "checkpoints"):
         res = rti("run", "--resume", str(out), "--quiet")
     else:
         res = rti("run", *args, "--overwrite", "-o", str(out))
     assert res.returncode == 0, res.stderr
     check_run_folder(out)
     assert summary(out)["status"] == "completed"
-    assert not [p.name for p in out.rglob("*") if ".tmp" in p.name or ".partial" in p.name]
+    assert not [p.name for p in out.rglob("*") if p.name.startswith(output.TMP_PREFIX)
+                or ".partial" in p.name]
     frames = sorted(p.name for p in (out / "frames").glob("frame_*.png")
                     if re.fullmatch(r"frame_\d{5}\.png", p.name))
     assert frames == [f"frame_{i:05d}.png" for i in range(N_ROWS)]
@@ -403,12 +414,12 @@ def test_divergence_stops_with_exit_3_and_a_good_checkpoint(tmp_path):
     assert "Traceback" not in res.stderr
     s = summary(out)
     assert s["status"] == "diverged"
-    m = re.search(r"at step (\d+), t\* = [0-9.]+; last good checkpoint (ckpt_\d+\.pkl)",
+    m = re.search(r"at step (\d+), t\* = [0-9.]+; last good checkpoint (ckpt_\d+\.json)",
                   s["reason"])
     assert m, s["reason"]
     assert re.search(r"left the box|non-finite|max speed|PPE missed", s["reason"])
     step, name = int(m.group(1)), m.group(2)
-    state = output.load_checkpoint(out / "checkpoints" / name)
+    state = checkpoint.load(out / "checkpoints" / name)
     assert state["step"] < step
     for key in ("x", "v", "p"):
         assert np.all(np.isfinite(state[key])), key
@@ -446,6 +457,6 @@ def test_output_failure_ends_the_run_as_failed_without_a_later_checkpoint(tmp_pa
     assert summary["status"] == "failed" and "simulated" in summary["reason"]
     assert len(csv_rows(out / "diagnostics.csv")) >= 2
     lost = int(calls[2].name[6:11])                   # frame index of the lost PNG
-    for ck in (out / "checkpoints").glob("ckpt_*.pkl"):
-        assert output.load_checkpoint(ck)["frame_index"] <= lost
+    for _, ck in checkpoint.listing(out / "checkpoints"):
+        assert checkpoint.load(ck)["frame_index"] <= lost
     assert not (out / "video.mp4").exists()

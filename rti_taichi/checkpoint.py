@@ -1,0 +1,258 @@
+"""Checkpoints: the state a resumed run needs to repeat an uninterrupted one bit for bit,
+in formats that cannot execute code.
+
+A checkpoint is two files in ``RUN/checkpoints/``, written in this order:
+
+* ``ckpt_<step>.npz`` -- the arrays (positions, velocities, pressure, particle ids, the
+  CSR matrix the PPE's AMG hierarchy was built from), read with ``allow_pickle=False``;
+* ``ckpt_<step>.json`` -- scalars, the diagnostics rows so far, the run's configuration,
+  a SHA-256 of the configuration's identity keys, a SHA-256 of the ``.npz`` and one of
+  its own content (a flipped byte inside a value still parses as JSON).
+
+The JSON is written last, so a checkpoint counts only once both files are complete and
+the checksum matches: a damaged newest checkpoint (truncated, emptied, a byte flipped)
+is reported and the previous one used -- that is why two are kept.
+
+A pickle found in ``checkpoints/`` (an older release wrote them, or someone planted one)
+is refused by its name and never opened: run folders are shared, and unpickling runs
+whatever code the file names.
+
+Resume compares the folder's configuration with the checkpoint's on every *identity*
+key -- all but ``time.*``, ``output.*`` and the step-control and solver-tolerance keys of
+:data:`RESUME_MUTABLE`, which change how the run proceeds, not the case it computes --
+and refuses a mismatch naming the key.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from . import output
+from .output import DataError
+
+FORMAT = "rti-taichi-checkpoint"
+VERSION = 1
+KEEP = 2                 # checkpoints kept: a crash during a write still leaves one
+_NAME = re.compile(r"ckpt_(\d{8})\.json")
+# never opened, whatever they hold: the suffixes pickle files go by
+PICKLE_SUFFIXES = (".pkl", ".pickle", ".pck")
+# keys that may change between the sessions of one run (the README's "Robust runs"):
+# when and what is written, how long it runs, how big a step it takes, how exactly the
+# PPE is solved, when the watchdog stops it.  Everything else is the run's identity.
+RESUME_MUTABLE = ("time.", "output.", "solver.cfl", "solver.viscous_coeff",
+                  "solver.force_coeff", "solver.capillary_coeff", "solver.dt_max",
+                  "solver.dt_fixed", "solver.ppe_tol", "solver.ppe_maxiter",
+                  "solver.amg_rebuild_every", "solver.amg_rebuild_iters",
+                  "solver.max_speed_factor", "solver.ppe_fail_limit", "solver.stop_at_wall")
+
+
+class CheckpointError(DataError):
+    """No usable checkpoint, a pickle, or a configuration that does not match."""
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def is_mutable(key: str) -> bool:
+    """May ``key`` (dotted) change when a run is resumed?"""
+    return any(key == m or (m.endswith(".") and key.startswith(m)) for m in RESUME_MUTABLE)
+
+
+def identity(config: dict) -> dict:
+    """The dotted identity keys of a configuration mapping and their values."""
+    return {k: v for k, v in sorted(_flatten(config).items()) if not is_mutable(k)}
+
+
+def identity_hash(config: dict) -> str:
+    return hashlib.sha256(json.dumps(identity(config), sort_keys=True).encode()).hexdigest()
+
+
+def mismatches(stored: dict, current: dict) -> list[tuple[str, object, object]]:
+    """(key, stored value, current value) of the identity keys that differ."""
+    a, b = identity(stored), identity(current)
+    return [(k, a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
+
+
+# ---------------------------------------------------------------------- writing
+def save(folder: Path, state: dict, config: dict) -> Path:
+    """Write ``state`` (as Simulation.get_state() plus rows and frame_index) as
+    checkpoint ``ckpt_<step>``; returns the JSON's path."""
+    folder = Path(folder)
+    step = int(state["step"])
+    stem = folder / f"ckpt_{step:08d}"
+    arrays = {"x": state["x"], "v": state["v"], "p": state["p"], "ids": state["ids"]}
+    ppe = state["ppe"]
+    ppe_meta = {k: ppe[k] for k in ("sparse", "steps_since_build", "last_iterations")}
+    ppe_meta["shape"] = None
+    if ppe["matrix"] is not None:
+        data, indices, indptr, shape = ppe["matrix"]
+        arrays.update(ppe_data=data, ppe_indices=indices, ppe_indptr=indptr)
+        ppe_meta["shape"] = [int(shape[0]), int(shape[1])]
+    npz = output.save_npz(stem.with_suffix(".npz"), **arrays)
+    meta = {"format": FORMAT, "version": VERSION, "program": output.PROGRAM,
+            "npz": npz.name, "npz_sha256": hashlib.sha256(npz.read_bytes()).hexdigest(),
+            "n_particles": int(len(state["x"])), "step": step, "t": float(state["t"]),
+            "max_speed": float(state["max_speed"]), "max_acc": float(state["max_acc"]),
+            "ppe_failures": int(state["ppe_failures"]), "ppe": ppe_meta,
+            "frame_index": int(state["frame_index"]), "rows": state["rows"],
+            "config_sha256": identity_hash(config), "config": config}
+    meta["json_sha256"] = _content_hash(meta)
+    return output.write_json(stem.with_suffix(".json"), meta)
+
+
+def _content_hash(meta: dict) -> str:
+    """SHA-256 of the JSON content without its own checksum, in a canonical form (so
+    that it is the parsed values that are checked, not their layout)."""
+    body = {k: v for k, v in meta.items() if k != "json_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, allow_nan=True).encode()).hexdigest()
+
+
+def rotate(folder: Path, newest_step: int) -> None:
+    """Keep the KEEP newest checkpoints up to ``newest_step``; delete older ones that
+    this program wrote (a damaged or foreign file is left alone, and so are checkpoints
+    past ``newest_step``: those are damaged ones a resume fell back over, which this
+    run rewrites when it reaches their step)."""
+    steps = sorted(s for s, _ in listing(folder) if s <= newest_step)
+    for s in steps[:-KEEP]:
+        for suffix in (".json", ".npz"):
+            output.remove_own(Path(folder) / f"ckpt_{s:08d}{suffix}")
+
+
+# ---------------------------------------------------------------------- reading
+def listing(folder: Path) -> list[tuple[int, Path]]:
+    """(step, JSON path) of the checkpoints in ``folder``, oldest first."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    out = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.fullmatch(p.name))]
+    return sorted(out)
+
+
+def pickles(folder: Path) -> list[Path]:
+    """Pickle files in ``folder`` (by name only: they are never opened)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in PICKLE_SUFFIXES)
+
+
+def refuse_pickles(run_dir: Path) -> None:
+    found = pickles(Path(run_dir) / "checkpoints")
+    if found:
+        raise CheckpointError(
+            f"{found[0]} is a pickle; rti-taichi never opens pickles (loading one can run "
+            f"any code) and has written checkpoints as .npz + .json since 0.2: remove it "
+            f"and start the run again")
+
+
+def _need(cond: bool, path: Path, what: str) -> None:
+    if not cond:
+        raise DataError(f"{path}: damaged checkpoint ({what})")
+
+
+def load(json_path: Path) -> dict:
+    """One checkpoint, checked (DataError naming the file and what is wrong)."""
+    json_path = Path(json_path)
+    try:
+        meta = json.loads(output.read_text(json_path, "checkpoint"))
+    except ValueError as exc:
+        if isinstance(exc, DataError):
+            raise
+        raise DataError(f"{json_path}: damaged checkpoint (not JSON: {exc})") from None
+    _need(isinstance(meta, dict) and meta.get("format") == FORMAT, json_path, "not a checkpoint")
+    _need(meta.get("version") == VERSION, json_path, f"format version {meta.get('version')!r:.20}")
+    _need(meta.get("json_sha256") == _content_hash(meta), json_path, "checksum mismatch")
+    try:
+        npz = json_path.with_name(str(meta["npz"]))
+        _need(npz.parent == json_path.parent and npz.suffix == ".npz", json_path, "npz name")
+        try:
+            digest = hashlib.sha256(npz.read_bytes()).hexdigest()
+        except OSError:
+            raise DataError(f"{npz}: checkpoint arrays missing") from None
+        _need(digest == meta["npz_sha256"], npz, "checksum mismatch")
+        z = output.load_npz(npz, ("x", "v", "p", "ids"), "checkpoint")
+        n = int(meta["n_particles"])
+        x, v, p, ids = z["x"], z["v"], z["p"], z["ids"]
+        _need(x.shape == (n, 2) and v.shape == (n, 2) and p.shape == (n,)
+              and ids.shape == (n,), npz, "array shapes")
+        _need(x.dtype.kind == "f" and v.dtype.kind == "f" and p.dtype.kind == "f"
+              and ids.dtype.kind in "iu", npz, "array types")
+        _need(np.array_equal(np.sort(ids), np.arange(n)), npz, "particle ids")
+        ppe = dict(meta["ppe"])
+        matrix = None
+        if ppe.pop("shape") is not None:
+            import scipy.sparse as sp
+            shape = tuple(int(s) for s in meta["ppe"]["shape"])
+            try:
+                m = sp.csr_matrix((z["ppe_data"], z["ppe_indices"], z["ppe_indptr"]),
+                                  shape=shape)
+                m.check_format(full_check=True)
+            except (KeyError, ValueError, TypeError):
+                raise DataError(f"{npz}: damaged checkpoint (PPE matrix)") from None
+            matrix = (z["ppe_data"], z["ppe_indices"], z["ppe_indptr"], shape)
+        ppe["matrix"] = matrix
+        rows = meta["rows"]
+        _need(isinstance(rows, list) and all(isinstance(r, dict) for r in rows), json_path,
+              "rows")
+        state = {"x": x, "v": v, "p": p, "ids": ids, "t": float(meta["t"]),
+                 "step": int(meta["step"]), "max_speed": float(meta["max_speed"]),
+                 "max_acc": float(meta["max_acc"]),
+                 "ppe_failures": int(meta["ppe_failures"]), "ppe": ppe, "rows": rows,
+                 "frame_index": int(meta["frame_index"]), "config": meta["config"],
+                 "config_sha256": str(meta["config_sha256"])}
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise DataError(f"{json_path}: damaged checkpoint (missing or wrong {exc})") from None
+    _need(_NAME.fullmatch(json_path.name) and int(json_path.name[5:13]) == state["step"],
+          json_path, "step differs from its name")
+    _need(isinstance(state["config"], dict)
+          and identity_hash(state["config"]) == state["config_sha256"], json_path,
+          "configuration hash mismatch")
+    return state
+
+
+def latest(run_dir: Path, warn=None) -> tuple[Path, dict] | None:
+    """The newest checkpoint that loads and checks, as (JSON path, state); damaged newer
+    ones are reported through ``warn`` and passed over.  None if there is none at all;
+    CheckpointError if there are some but none is usable, or a pickle is present."""
+    run_dir = Path(run_dir)
+    refuse_pickles(run_dir)
+    found = listing(run_dir / "checkpoints")
+    problems = []
+    for _, path in reversed(found):
+        try:
+            state = load(path)
+        except DataError as exc:
+            problems.append(str(exc))
+            if warn:
+                warn(f"{exc}; trying the previous checkpoint")
+            continue
+        return path, state
+    if problems:
+        raise CheckpointError(f"no usable checkpoint in {run_dir / 'checkpoints'} "
+                              f"({'; '.join(problems[:2])})")
+    return None
+
+
+def check_config(json_path: Path, state: dict, config: dict) -> None:
+    """Refuse to resume ``state`` under ``config`` if an identity key differs."""
+    diff = mismatches(state["config"], config)
+    if diff:
+        key, was, now = diff[0]
+        more = f" (and {len(diff) - 1} more key{'s' if len(diff) > 2 else ''})" \
+            if len(diff) > 1 else ""
+        raise CheckpointError(
+            f"--resume: {key} is {now!r:.60} in the run's configuration but {was!r:.60} in "
+            f"{json_path.name}, whose state was computed with it{more}; only time, output "
+            f"and step-control keys may change on resume: restore the value or start a "
+            f"new run")

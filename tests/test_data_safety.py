@@ -1,0 +1,503 @@
+"""Issue 14: never delete what is not ours, never run what we load, never crash on what
+we read.  One test (or more) per finding of the issue, numbered as there; each runs the
+real command line on tiny runs (16 x 32 particles, t* <= 0.3).
+
+The planted-files test (acceptance 2) plants user files in and around run folders and
+checks every one after every refusal and every ``--overwrite``.
+"""
+import errno
+import hashlib
+import json
+import os
+import pickle
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rti_taichi import checkpoint, output
+
+TINY = ["--quiet", "--set", "resolution.nx=16", "--set", "time.t_end=0.2",
+        "--set", "output.every=0.05", "--set", "output.checkpoint_every=0.1",
+        "--set", "output.frame_height=64", "--set", "output.snapshot_times=[0.1,0.2]"]
+
+
+def rti(*args, cwd=None, env=None, timeout=300):
+    e = dict(os.environ, RTI_TAICHI_THREADS="1", PYTHONUNBUFFERED="1")
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "rti_taichi", *map(str, args)], cwd=cwd,
+                          env=e, capture_output=True, text=True, timeout=timeout)
+
+
+def one_line_error(res, code=2, *parts):
+    """Exit ``code`` and exactly one stderr line (Taichi's banner aside) naming ``parts``."""
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip() and not ln.startswith("[Taichi]")]
+    assert res.returncode == code, res.stderr
+    assert "Traceback" not in res.stderr + res.stdout, res.stderr
+    assert len(lines) == 1 and lines[0].startswith("rti-taichi: error: "), res.stderr
+    for p in parts:
+        assert p in lines[0], (p, lines[0])
+    return lines[0]
+
+
+def fingerprint(root: Path) -> dict:
+    """Every file below ``root`` (symlinks as links): content hash and mtime; the lock
+    file of a run folder aside (whoever takes the lock writes their pid in it)."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if p.name == output.LOCK_NAME:
+            continue
+        if p.is_symlink():
+            out[str(p.relative_to(root))] = ("link", os.readlink(p))
+        elif p.is_file():
+            out[str(p.relative_to(root))] = (hashlib.sha256(p.read_bytes()).hexdigest(),
+                                             p.stat().st_mtime_ns)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("safety") / "run"
+    res = rti("run", *TINY, "-o", out)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def copy_run(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)   # copy2: sizes and mtimes kept, so the manifest still holds
+    return dst
+
+
+# ----------------------------------------------------- 1. --overwrite and user folders
+def test_1_overwrite_never_empties_a_project_folder(tmp_path):
+    """`cd P; rti-taichi run config.yaml -o . --overwrite` in a folder with config.yaml
+    and data/: refused, nothing touched (the old release emptied it)."""
+    proj = tmp_path / "P"
+    (proj / "data").mkdir(parents=True)
+    (proj / "config.yaml").write_text("resolution: {nx: 16}\ntime: {t_end: 0.1}\n")
+    (proj / "data" / "measurements.csv").write_text("1,2,3\n")
+    before = fingerprint(proj)
+    res = rti("run", "config.yaml", "-o", ".", "--overwrite", "--quiet", cwd=proj)
+    one_line_error(res, 2, "working folder")
+    assert fingerprint(proj) == before
+
+
+def test_1_overwrite_refuses_a_folder_not_created_by_us(tmp_path):
+    """-o M --overwrite where M holds checkpoints/model.pt and src/train.py: refused
+    (the old release deleted both and exited 0)."""
+    m = tmp_path / "M"
+    (m / "checkpoints").mkdir(parents=True)
+    (m / "src").mkdir()
+    (m / "checkpoints" / "model.pt").write_bytes(b"\x00weights")
+    (m / "src" / "train.py").write_text("print('train')\n")
+    before = fingerprint(m)
+    res = rti("run", *TINY, "-o", m, "--overwrite")
+    one_line_error(res, 2, "not created by rti-taichi", "refusing")
+    assert fingerprint(m) == before
+
+
+def test_1_overwrite_keeps_user_files_in_a_run_folder(tmp_path, tiny_run):
+    """A run folder of ours with a user's file in it, or one of our files edited since:
+    the overwrite deletes nothing and names the file; without it the overwrite works
+    and leaves none of the old run's files."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    (run / "frames" / "my_sketch.png").write_bytes(b"not ours")
+    before = fingerprint(run)
+    one_line_error(rti("run", *TINY, "-o", run, "--overwrite"), 2, "frames/my_sketch.png",
+                   "nothing was deleted")
+    assert fingerprint(run) == before
+    (run / "frames" / "my_sketch.png").unlink()
+    with open(run / "diagnostics.csv", "a") as f:     # a user's edit of one of ours
+        f.write("# checked by hand\n")
+    before = fingerprint(run)
+    one_line_error(rti("run", *TINY, "-o", run, "--overwrite"), 2, "diagnostics.csv")
+    assert fingerprint(run) == before
+    shutil.copy2(tiny_run / "diagnostics.csv", run / "diagnostics.csv")
+    old = json.loads((run / output.MARKER).read_text())["run_id"]
+    res = rti("run", *TINY, "-o", run, "--overwrite")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((run / output.MARKER).read_text())["run_id"] != old
+    # nothing of the old run is left: every file there now is this run's
+    manifest = output.read_manifest(run)
+    for p in run.rglob("*"):
+        if p.is_file():
+            rel = p.relative_to(run).as_posix()
+            assert rel in output.OWN_FILES or output.is_own(p), rel
+    assert len(manifest) > 10
+
+
+# ------------------------------------------------------------------ 2. names as paths
+@pytest.mark.parametrize("name", ["../../escaped", "ABSOLUTE", "..", "a/b"])
+def test_2_name_is_a_plain_name(tmp_path, name):
+    absolute = tmp_path / "elsewhere"
+    name = name.replace("ABSOLUTE", str(absolute))
+    work = tmp_path / "w" / "x"
+    work.mkdir(parents=True)
+    (work / "config.yaml").write_text("user file\n")
+    before = fingerprint(tmp_path)
+    res = rti("run", *TINY, "--set", f"name={name}", "--overwrite", cwd=work)
+    one_line_error(res, 2, "name")
+    assert fingerprint(tmp_path) == before
+    assert not absolute.exists()
+    (work / "case.yaml").write_text(f"name: '{name}'\nresolution: {{nx: 16}}\n")
+    res = rti("run", "case.yaml", "--quiet", "--overwrite", cwd=work)
+    one_line_error(res, 2, "name")
+    assert not (work / "renders").exists()
+
+
+def test_2_sweep_name_is_a_plain_name(tmp_path):
+    (tmp_path / "config.yaml").write_text("user file\n")
+    (tmp_path / "s.yaml").write_text("name: '..'\nbase: {resolution: {nx: 16}}\n"
+                                     "grid: {case.bond: [50]}\n")
+    before = fingerprint(tmp_path)
+    res = rti("sweep", "s.yaml", cwd=tmp_path / "." )
+    one_line_error(res, 2, "name")
+    assert fingerprint(tmp_path) == before
+
+
+# -------------------------------------------------------- 3. checkpoints run no code
+def _plant_pickle(folder: Path, marker: Path) -> None:
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+    (folder / "checkpoints" / "ckpt_99999999.pkl").write_bytes(pickle.dumps(Exploit()))
+
+
+def test_3_a_pickle_in_checkpoints_is_never_opened(tmp_path, tiny_run):
+    run = copy_run(tiny_run, tmp_path / "run")
+    side_effect = tmp_path / "PWNED"
+    _plant_pickle(run, side_effect)
+    assert not side_effect.exists()
+    one_line_error(rti("run", "--resume", run, "--set", "time.t_end=0.3"), 2, "pickle",
+                   "ckpt_99999999.pkl")
+    assert not side_effect.exists()
+    # a pickle disguised under the checkpoint's own name is not unpickled either
+    (run / "checkpoints" / "ckpt_99999999.pkl").unlink()
+    newest = checkpoint.listing(run / "checkpoints")[-1][1]
+    npz = newest.with_suffix(".npz")
+
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, (f"touch {side_effect}",))
+    npz.write_bytes(pickle.dumps(Exploit()))
+    res = rti("run", "--resume", run, "--set", "time.t_end=0.3")
+    assert res.returncode == 0, res.stderr          # fell back to the older checkpoint
+    assert "damaged checkpoint" in res.stdout + res.stderr
+    assert not side_effect.exists()
+
+
+def test_3_a_sweep_never_resumes_a_member_holding_a_pickle(tmp_path):
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text("name: pk\nbase:\n  resolution: {nx: 16}\n  time: {t_end: 0.1}\n"
+                     "  output: {every: 0.05, snapshot_times: [], checkpoint_every: 0.05}\n"
+                     "grid: {case.bond: [50]}\n")
+    res = rti("sweep", sweep, "-o", tmp_path / "out", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr + res.stdout
+    member = tmp_path / "out" / "bond=50"
+    summary = json.loads((member / "summary.json").read_text())
+    summary["status"] = "interrupted"                 # so that a re-run would resume it
+    (member / "summary.json").write_text(json.dumps(summary))
+    side_effect = tmp_path / "PWNED"
+    _plant_pickle(member, side_effect)
+    res = rti("sweep", sweep, "-o", tmp_path / "out", cwd=tmp_path)
+    assert "pickle" in res.stdout + res.stderr
+    assert not side_effect.exists()
+
+
+# -------------------------------------------------- 4. resume checks what it resumes
+@pytest.mark.parametrize("old,new,key", [
+    ("density_ratio: 1.8", "density_ratio: 5.0", "case.density_ratio"),
+    ("h_over_dx: 1.0", "h_over_dx: 1.2", "solver.h_over_dx"),
+    ("width: 1.0", "width: 2.0", "case.width"),
+])
+def test_4_resume_refuses_an_edited_case(tmp_path, tiny_run, old, new, key):
+    run = copy_run(tiny_run, tmp_path / "run")
+    text = (run / "config.yaml").read_text()
+    assert old in text
+    (run / "config.yaml").write_text(text.replace(old, new))
+    diag = (run / "diagnostics.csv").read_text()
+    one_line_error(rti("run", "--resume", run, "--set", "time.t_end=0.3"), 2, key,
+                   "start a new run")
+    assert (run / "diagnostics.csv").read_text() == diag
+
+
+def test_4_resume_may_change_time_and_output(tmp_path, tiny_run):
+    run = copy_run(tiny_run, tmp_path / "run")
+    res = rti("run", "--resume", run, "--set", "time.t_end=0.3", "--set", "output.every=0.1",
+              "--set", "solver.cfl=0.3")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((run / "summary.json").read_text())["t_star_end"] == pytest.approx(0.3)
+
+
+# ----------------------------------------------------------------- 5. YAML alias bomb
+BOMB = ("a: &a [x,x,x,x,x,x,x,x,x]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]\n"
+        "c: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b]\nd: &d [*c,*c,*c,*c,*c,*c,*c,*c,*c]\n"
+        "e: &e [*d,*d,*d,*d,*d,*d,*d,*d,*d]\nf: &f [*e,*e,*e,*e,*e,*e,*e,*e,*e]\n"
+        "g: &g [*f,*f,*f,*f,*f,*f,*f,*f,*f]\nh: &h [*g,*g,*g,*g,*g,*g,*g,*g,*g]\n"
+        "case: {kind: [*h,*h,*h,*h,*h,*h,*h,*h,*h]}\n")
+
+
+def test_5_alias_bomb_is_refused_at_once(tmp_path):
+    (tmp_path / "bomb.yaml").write_text(BOMB)
+    t0 = time.perf_counter()
+    res = rti("run", "bomb.yaml", "--dry-run", cwd=tmp_path, timeout=60)
+    wall = time.perf_counter() - t0
+    one_line_error(res, 2, "bomb.yaml", "alias")
+    assert wall < 10, wall       # (interpreter start included; in-process: test_config_safety)
+    res = rti("run", "--dry-run", "--set", "case.kind=" + BOMB.replace("\n", " "),
+              cwd=tmp_path, timeout=60)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+
+
+# --------------------------------------------------------------------- 6. upper bounds
+@pytest.mark.parametrize("override,key", [
+    ("time.t_end=1e9", "time.t_end"), ("output.every=1e-9", "output.every"),
+    ("output.frame_height=100000", "output.frame_height"),
+    ("solver.neighbour_capacity=1000000000", "solver.neighbour_capacity"),
+])
+def test_6_absurd_values_are_refused_before_allocating(tmp_path, override, key):
+    t0 = time.perf_counter()
+    res = rti("run", "--dry-run", "--set", override, cwd=tmp_path, timeout=60)
+    one_line_error(res, 2, key)
+    assert time.perf_counter() - t0 < 10
+
+
+# --------------------------------------------------------- 7. damaged newest checkpoint
+@pytest.mark.parametrize("damage", ["truncate-npz", "empty-npz", "flip-npz", "truncate-json",
+                                    "empty-json", "flip-json"])
+def test_7_damaged_newest_checkpoint_falls_back(tmp_path, tiny_run, damage):
+    """The run is continued from the older checkpoint, and the result is the same as an
+    uninterrupted run's (diagnostics.csv text)."""
+    ref = copy_run(tiny_run, tmp_path / "ref")
+    assert rti("run", "--resume", ref, "--set", "time.t_end=0.3").returncode == 0
+    run = copy_run(tiny_run, tmp_path / "run")
+    steps = checkpoint.listing(run / "checkpoints")
+    assert len(steps) == 2
+    target = steps[-1][1].with_suffix("." + damage.split("-")[1])
+    data = bytearray(target.read_bytes())
+    if damage.startswith("truncate"):
+        data = data[: len(data) // 2]
+    elif damage.startswith("empty"):
+        data = bytearray()
+    else:
+        data[len(data) // 2] ^= 0x01
+    target.write_bytes(bytes(data))
+    res = rti("run", "--resume", run, "--set", "time.t_end=0.3")
+    assert res.returncode == 0, res.stderr
+    assert "damaged checkpoint" in res.stdout + res.stderr
+    assert steps[-2][1].name in res.stdout
+    assert (run / "diagnostics.csv").read_text() == (ref / "diagnostics.csv").read_text()
+
+
+def test_7_no_usable_checkpoint_is_one_line(tmp_path, tiny_run):
+    run = copy_run(tiny_run, tmp_path / "run")
+    for _, p in checkpoint.listing(run / "checkpoints"):
+        p.write_text("{")
+    one_line_error(rti("run", "--resume", run), 2, "no usable checkpoint")
+
+
+# -------------------------------------------------------- 8. one line, never a traceback
+def test_8_read_only_file_system(tmp_path):
+    # /sys refuses new folders even to root: a real read-only target on any Linux
+    one_line_error(rti("run", *TINY, "-o", "/sys/rti-taichi-test/run"), 1,
+                   "/sys/rti-taichi-test")
+    one_line_error(rti("run", *TINY, "-o", "/proc/rti-taichi-test/run"), 1, "/proc")
+
+
+def test_8_full_disk_mid_run_is_one_line_and_resumable(tmp_path, tiny_run):
+    """A tmpfs of 400 kB fills up during the run: exit 1 with one line; after the file
+    system is given room, --resume finishes the run (skipped where mounting is not
+    allowed; the in-process variant below always runs)."""
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=400k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (not root)")
+    try:
+        run = mnt / "run"
+        res = rti("run", *TINY, "--set", "time.t_end=0.6", "-o", run)
+        one_line_error(res, 1, "No space left on device", "--resume")
+        assert checkpoint.listing(run / "checkpoints")
+        subprocess.run(["mount", "-o", "remount,size=50m", str(mnt)], check=True)
+        res = rti("run", "--resume", run)
+        assert res.returncode == 0, res.stderr
+        assert json.loads((run / "summary.json").read_text())["status"] == "completed"
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)])
+
+
+def test_8_environment_errors_in_process(tmp_path, monkeypatch, capsys):
+    """ENOSPC at the 12th file write, EROFS at the first: exit 1 and one line."""
+    from rti_taichi import cli
+
+    real = output.atomic_write_bytes
+    for err, at in ((errno.ENOSPC, 12), (errno.EROFS, 1)):
+        calls = []
+
+        def failing(path, data, err=err, at=at, calls=calls):
+            calls.append(path)
+            if len(calls) == at:
+                raise OSError(err, os.strerror(err), str(path))
+            return real(path, data)
+        monkeypatch.setattr(output, "atomic_write_bytes", failing)
+        code = cli.main(["run", *TINY, "--set", "output.progress=false", "--no-render",
+                         "-o", str(tmp_path / f"run{err}")])
+        captured = capsys.readouterr()
+        lines = [ln for ln in captured.err.splitlines() if ln.startswith("rti-taichi")]
+        assert code == 1, captured.err
+        assert len(lines) == 1 and os.strerror(err) in lines[0], captured.err
+    monkeypatch.setattr(output, "atomic_write_bytes", real)
+
+
+def test_8_non_utf8_config(tmp_path):
+    (tmp_path / "latin1.yaml").write_bytes("name: caf\xe9\n".encode("latin-1"))
+    one_line_error(rti("run", "latin1.yaml", "--dry-run", cwd=tmp_path), 2, "latin1.yaml",
+                   "UTF-8")
+
+
+def test_8_symlink_with_overwrite(tmp_path, tiny_run):
+    target = copy_run(tiny_run, tmp_path / "real_run")
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    before = fingerprint(target)
+    one_line_error(rti("run", *TINY, "-o", link, "--overwrite"), 2, "symlink")
+    assert fingerprint(target) == before and link.is_symlink()
+
+
+def test_8_bad_thread_count_leaves_no_folder(tmp_path):
+    res = rti("run", *TINY, "-o", tmp_path / "run", env={"RTI_TAICHI_THREADS": "abc"})
+    one_line_error(res, 2, "RTI_TAICHI_THREADS")
+    assert not (tmp_path / "run").exists()
+
+
+def test_8_demo_into_a_foreign_folder(tmp_path):
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "todo.txt").write_text("keep me\n")
+    before = fingerprint(other)
+    one_line_error(rti("demo", "--out", other, "--overwrite", "--quiet"), 2, "rti-taichi")
+    assert fingerprint(other) == before
+
+
+def test_8_two_overwrites_at_the_same_instant(tmp_path, tiny_run):
+    run = copy_run(tiny_run, tmp_path / "run")
+    env = dict(os.environ, RTI_TAICHI_THREADS="1")
+    cmd = [sys.executable, "-m", "rti_taichi", "run", *TINY, "--no-render", "-o", str(run),
+           "--overwrite"]
+    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    codes = sorted(c for c, _ in results)
+    for c, err in results:
+        assert "Traceback" not in err, err
+        if c == 2:
+            assert "in use" in err, err
+    assert codes in ([0, 0], [0, 2]), results
+    assert json.loads((run / "summary.json").read_text())["status"] == "completed"
+
+
+# ----------------------------------------------------------------------- 9. smaller
+def test_9_resume_keeps_user_files_that_look_temporary(tmp_path, tiny_run):
+    run = copy_run(tiny_run, tmp_path / "run")
+    planted = [run / "results.tmp-final.csv", run / ".notes.tmp", run / "talk.partial.mp4",
+               run / "frames" / "frame_00001.tmp-mine.png"]
+    for p in planted:
+        p.write_text("user data\n")
+    ours = run / "frames" / (output.TMP_PREFIX + "123-frame_00009.png")
+    ours.write_bytes(b"half a frame")
+    res = rti("run", "--resume", run, "--set", "time.t_end=0.3")
+    assert res.returncode == 0, res.stderr
+    assert all(p.read_text() == "user data\n" for p in planted)
+    assert not ours.exists()
+
+
+def test_9_output_dir_expands_home(tmp_path):
+    home = tmp_path / "home"
+    home.mkdir()
+    work = tmp_path / "work"
+    work.mkdir()
+    res = rti("run", *TINY, "--no-render", "--set", "output.dir=~/runs/x", cwd=work,
+              env={"HOME": str(home)})
+    assert res.returncode == 0, res.stderr
+    assert (home / "runs" / "x" / "summary.json").is_file()
+    assert not (work / "~").exists()
+
+
+def test_9_merge_keys_and_nan(tmp_path):
+    (tmp_path / "m.yaml").write_text(
+        "defaults: &d {t_end: 0.2}\ntime:\n  <<: *d\nresolution: {nx: 16}\n")
+    # (defaults is not a key of the configuration: the merge itself must parse)
+    res = rti("run", "m.yaml", "--dry-run", cwd=tmp_path)
+    one_line_error(res, 2, "defaults")
+    assert "syntax" not in res.stderr
+    (tmp_path / "m3.yaml").write_text(
+        "case:\n  <<: {density_ratio: 3.0, reynolds: 100}\n  reynolds: 200\n")
+    res = rti("run", "m3.yaml", "--dry-run", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "density_ratio: 3.0" in res.stdout and "reynolds: 200.0" in res.stdout
+    one_line_error(rti("run", "--dry-run", "--set", "output.snapshot_times=[.nan]",
+                       cwd=tmp_path), 2, "output.snapshot_times")
+
+
+# ------------------------------------------------------ acceptance 2: planted files
+def test_planted_user_files_survive_every_refusal_and_overwrite(tmp_path, tiny_run):
+    """User files in the working folder, its parent, beside and inside run folders (in
+    their frames/ and checkpoints/ too): after every refusal, every --overwrite and every
+    resume of this sequence, each is still there, byte for byte, same mtime."""
+    parent = tmp_path / "parent"
+    work = parent / "work"
+    (work / "data").mkdir(parents=True)
+    planted = {
+        parent / "thesis.tex": "\\section{RTI}\n",
+        work / "config.yaml": "resolution: {nx: 16}\ntime: {t_end: 0.1}\n",
+        work / "data" / "measurements.csv": "1,2\n",
+        work / "summary.json": "{}\n",
+        work / ".run.lock": "",
+    }
+    for p, text in planted.items():
+        p.write_text(text)
+    run = copy_run(tiny_run, work / "renders" / "mine")
+    (work / "renders" / "beside.txt").write_text("beside\n")
+    planted[work / "renders" / "beside.txt"] = "beside\n"
+
+    def check():
+        for p, text in planted.items():
+            assert p.read_text() == text, p
+        return {p: p.stat().st_mtime_ns for p in planted}
+
+    stamps = check()
+    steps = [
+        (["run", "config.yaml", "-o", ".", "--overwrite"], 2),
+        (["run", "config.yaml", "-o", "..", "--overwrite"], 2),
+        (["run", "config.yaml", "-o", "data", "--overwrite"], 2),
+        (["run", "config.yaml", "--set", "name=..", "--overwrite"], 2),
+        (["run", "config.yaml", "--set", "name=.", "--overwrite"], 2),
+        (["run", "config.yaml", "--set", "output.dir=.", "--overwrite"], 2),
+        (["run", "config.yaml", "--set", "output.dir='~'", "--overwrite"], 2),
+        (["run", "config.yaml", "-o", "/", "--overwrite"], 2),
+        (["run", "--resume", "."], 2),
+        (["run", "--resume", "data"], 2),
+        (["run", *TINY, "-o", "renders/mine", "--overwrite"], 0),
+        (["run", "--resume", "renders/mine", "--set", "time.t_end=0.3"], 0),
+        (["run", *TINY, "-o", "renders/mine", "--overwrite"], 0),
+        (["run", *TINY, "-o", "renders", "--overwrite"], 2),
+        (["demo", "--out", ".", "--overwrite", "--quiet"], 2),
+        (["demo", "--out", "data", "--overwrite", "--quiet"], 2),
+    ]
+    for args, code in steps:
+        res = rti(*args, cwd=work, env={"HOME": str(work)})
+        assert res.returncode == code, (args, res.stderr)
+        assert "Traceback" not in res.stderr, (args, res.stderr)
+        assert check() == stamps, args
+    # the user files planted inside the run folder between the steps
+    (run / "frames" / "annotated.png").write_bytes(b"user")
+    (run / "checkpoints" / "model.pt").write_bytes(b"user")
+    res = rti("run", *TINY, "-o", run, "--overwrite", cwd=work)
+    one_line_error(res, 2, "annotated.png", "model.pt")
+    assert (run / "frames" / "annotated.png").read_bytes() == b"user"
+    assert (run / "checkpoints" / "model.pt").read_bytes() == b"user"
+    assert check() == stamps
