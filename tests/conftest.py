@@ -4,7 +4,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import pytest
 
-from rti_taichi.runtime import init_taichi
+from rti_taichi.sph.runtime import init_taichi
 
 
 @pytest.fixture(scope="session", autouse=True)

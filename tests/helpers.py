@@ -2,7 +2,7 @@
 import numpy as np
 
 from rti_taichi.config import load_config
-from rti_taichi.solver import Simulation
+from rti_taichi.isph.solver import Simulation
 
 
 def make_sim(*overrides, data=None):

@@ -341,7 +341,7 @@ def test_counts_follow_the_runners_time_grid():
 @pytest.mark.parametrize("height_px", [64, 481, 720, 1080, 4320])
 @pytest.mark.parametrize("box", [(1.0, 2.0), (1.0, 4.0), (2.0, 1.0)])
 def test_frame_shape_is_the_renderers(height_px, box):
-    from rti_taichi.render import Renderer
+    from rti_taichi.render.renderer import Renderer
     width, height = box
     expect = Renderer(width, height, width / 16, width / 16, image_height=height_px).image_shape
     assert config._frame_shape(height_px, width, height) == expect[:2]

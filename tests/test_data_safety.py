@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rti_taichi import checkpoint, output
+from rti_taichi.io import checkpoint
+
+from rti_taichi.io import output
 
 TINY = ["--quiet", "--set", "resolution.nx=16", "--set", "time.t_end=0.2",
         "--set", "output.every=0.05", "--set", "output.checkpoint_every=0.1",
@@ -332,7 +334,7 @@ def test_8_full_disk_mid_run_is_one_line_and_resumable(tmp_path, tiny_run):
 
 def test_8_environment_errors_in_process(tmp_path, monkeypatch, capsys):
     """ENOSPC at the 12th file write, EROFS at the first: exit 1 and one line."""
-    from rti_taichi import cli
+    from rti_taichi.app import cli
 
     real = output.atomic_write_bytes
     for err, at in ((errno.ENOSPC, 12), (errno.EROFS, 1)):

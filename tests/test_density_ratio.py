@@ -12,11 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rti_taichi import checkpoint, output
-from rti_taichi.analysis import fit_growth
-from rti_taichi.cases import initial_state
+from rti_taichi.io import checkpoint
+
+from rti_taichi.io import output
+from rti_taichi.analysis.growth import fit_growth
+from rti_taichi.isph.cases import initial_state
 from rti_taichi.config import load_config
-from rti_taichi.diagnostics import isolated_particles
+from rti_taichi.isph.diagnostics import isolated_particles
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 RATIOS = (2, 5, 10, 100)

@@ -84,7 +84,7 @@ def test_initial_value_comparison_is_like_for_like():
 
     import numpy as np
 
-    from rti_taichi.analysis import compare_with_initial_value, fit_growth, reference_curve
+    from rti_taichi.analysis.growth import compare_with_initial_value, fit_growth, reference_curve
     from rti_taichi.config import load_config
 
     cfg = load_config(overrides=["case.sides=periodic"])
@@ -108,7 +108,7 @@ def test_wall_modes_of_the_benchmark_sine():
     (72.05 % j = 1, 25.94 % j = 3), summing to the whole mode."""
     import math
 
-    from rti_taichi.analysis import wall_modes
+    from rti_taichi.analysis.growth import wall_modes
     from rti_taichi.config import load_config
 
     modes = wall_modes(load_config())

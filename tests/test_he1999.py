@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rti_taichi import interface as itf
+from rti_taichi.analysis import interface as itf
 from rti_taichi.config import load_config
-from rti_taichi.studies import HE_TOLERANCE, HE_TOLERANCE_STRICT, crossings_at_x
-from rti_taichi.theory import atwood, load_he1999
+from rti_taichi.app.studies import HE_TOLERANCE, HE_TOLERANCE_STRICT, crossings_at_x
+from rti_taichi.analysis.theory import atwood, load_he1999
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "configs" / "rti_he1999.yaml"

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from rti_taichi import interface as itf
-from rti_taichi.cases import lattice, ring_layout
+from rti_taichi.analysis import interface as itf
+from rti_taichi.isph.cases import lattice, ring_layout
 from rti_taichi.config import load_config
-from rti_taichi.studies import crossings_at_x
+from rti_taichi.app.studies import crossings_at_x
 
 
 def _lattice(nx, width=1.0, height=2.0):
@@ -87,7 +87,7 @@ def test_column_layout_puts_the_interface_half_way_in_every_column():
     midpoint within 0.01 dx of it); the spacing stays within dx/(2 n) of dx.  On the plain
     lattice the cell boundary misses the interface by up to dx/2 (at 150 x 300 the crest
     falls on a row: dx/2 low)."""
-    from rti_taichi.cases import column_layout, initial_state, interface_height
+    from rti_taichi.isph.cases import column_layout, initial_state, interface_height
     from rti_taichi.config import load_config
 
     for nx in (60, 150):

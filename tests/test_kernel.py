@@ -3,7 +3,7 @@ import numpy as np
 import taichi as ti
 from scipy.integrate import quad
 
-from rti_taichi.kernel import dwdr_numpy, kernel_w, w_numpy
+from rti_taichi.sph.kernel import dwdr_numpy, kernel_w, w_numpy
 from tests.helpers import make_sim
 
 
@@ -52,8 +52,9 @@ def test_partition_of_unity_on_lattice():
 
 def test_the_support_radius_has_one_value():
     """config.py (no Taichi) sizes neighbour tables with the kernel's support radius."""
-    from rti_taichi import config, kernel
-    from rti_taichi.particles import neighbour_capacity
+    from rti_taichi import config
+    from rti_taichi.sph import kernel
+    from rti_taichi.sph.particles import neighbour_capacity
     assert config.SUPPORT_OVER_H == kernel.SUPPORT
     assert neighbour_capacity is config.auto_neighbour_slots
     assert config.resource_estimate(config.default_config())["neighbour_slots"] == \

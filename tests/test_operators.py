@@ -3,7 +3,9 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from rti_taichi import operators, viscosity
+from rti_taichi.sph import operators
+
+from rti_taichi.isph import viscosity
 from tests.helpers import all_positions, jitter, make_sim, set_scalar, set_vector
 
 

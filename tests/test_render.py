@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from rti_taichi.render import BACKGROUND, PHASE_COLOURS, Renderer, hydrostatic_range
-from rti_taichi.video import VideoWriter, save_png, write_gif
+from rti_taichi.render.renderer import BACKGROUND, PHASE_COLOURS, Renderer, hydrostatic_range
+from rti_taichi.io.video import VideoWriter, save_png, write_gif
 
 W, HBOX = 1.0, 2.0
 
@@ -145,8 +145,8 @@ def test_video_writer_crash_leaves_no_final_file(tmp_path):
 def test_encode_frames_from_pngs(tmp_path):
     import imageio.v2 as iio2
 
-    from rti_taichi.render import value_range_for
-    from rti_taichi.video import encode_frames
+    from rti_taichi.render.renderer import value_range_for
+    from rti_taichi.io.video import encode_frames
 
     assert value_range_for("pressure", dict(rho_heavy=2.0, gravity=10.0), 2.0) == (0.0, 40.0)
     assert value_range_for("speed", dict(rho_heavy=2.0, gravity=10.0), 2.0) is None

@@ -94,7 +94,7 @@ def test_figure_stages_writes_png_and_pdf(run_dir, tmp_path):
 
 
 def test_vorticity_estimate_solid_body_rotation():
-    from rti_taichi.figures import vorticity_estimate
+    from rti_taichi.app.figures import vorticity_estimate
 
     dx = 1.0 / 20
     X, Y = np.meshgrid((np.arange(20) + 0.5) * dx, (np.arange(40) + 0.5) * dx)
@@ -110,7 +110,7 @@ def test_vorticity_estimate_solid_body_rotation():
 
 def test_field_values_from_old_frame_data():
     from rti_taichi.config import load_config
-    from rti_taichi.figures import RunDataError, field_values
+    from rti_taichi.app.figures import RunDataError, field_values
 
     cfg = load_config(data={"resolution": {"nx": 10}})
     old = {"t_star": 0.0, "x": np.zeros(3), "y": np.zeros(3), "phase": np.zeros(3),
@@ -125,7 +125,7 @@ def test_field_values_from_old_frame_data():
 
 def test_demo_config_matches_the_repository_file():
     from rti_taichi.config import validate
-    from rti_taichi.demo import DEMO_CONFIG, demo_config
+    from rti_taichi.app.demo import DEMO_CONFIG, demo_config
 
     path = Path(__file__).resolve().parents[1] / "configs" / "demo.yaml"
     assert yaml.safe_load(path.read_text()) == DEMO_CONFIG

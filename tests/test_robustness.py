@@ -24,9 +24,11 @@ import time
 import numpy as np
 import pytest
 
-from rti_taichi import checkpoint, output
+from rti_taichi.io import checkpoint
+
+from rti_taichi.io import output
 from rti_taichi.config import load_config
-from rti_taichi.diagnostics import COLUMNS
+from rti_taichi.isph.diagnostics import COLUMNS
 
 N_PARTICLES = 16 * 32
 # dt alternates between the body-force and the CFL limit (so it depends on the restored
@@ -236,7 +238,7 @@ def test_a_run_folder_in_use_is_refused(tmp_path, reference):
     """While a run holds its folder (the flock of its lock file), a second run may neither
     overwrite nor resume it, and nothing in it is touched; the lock goes with the
     process that held it."""
-    from rti_taichi.runner import lock_folder
+    from rti_taichi.app.runner import lock_folder
 
     busy = tmp_path / "busy"
     shutil.copytree(reference, busy)
@@ -434,8 +436,8 @@ def test_output_failure_ends_the_run_as_failed_without_a_later_checkpoint(tmp_pa
     """A write that fails on the output thread (here: the 3rd PNG frame, as on a full
     disk) stops the run with the error, status ``failed`` naming it, diagnostics.csv
     written, and no checkpoint newer than the lost frame."""
-    from rti_taichi import video
-    from rti_taichi.runner import Run, prepare_folder
+    from rti_taichi.io import video
+    from rti_taichi.app.runner import Run, prepare_folder
 
     calls = []
     real = video.save_png

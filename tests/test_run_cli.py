@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from rti_taichi.diagnostics import COLUMNS
+from rti_taichi.isph.diagnostics import COLUMNS
 
 
 def rti(*args, cwd=None, timeout=900):

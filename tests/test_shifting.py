@@ -2,7 +2,7 @@
 to the velocity they carry."""
 import numpy as np
 
-from rti_taichi import shifting
+from rti_taichi.isph import shifting
 from tests.helpers import all_positions, jitter, make_sim, set_vector
 
 

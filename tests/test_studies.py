@@ -11,8 +11,8 @@ import sys
 import numpy as np
 import pytest
 
-from rti_taichi import interface as itf
-from rti_taichi.studies import MemberData, _order, stage_times, whole_times
+from rti_taichi.analysis import interface as itf
+from rti_taichi.app.studies import MemberData, _order, stage_times, whole_times
 
 ENV = dict(os.environ, RTI_TAICHI_THREADS="1")
 

@@ -8,7 +8,7 @@ import sys
 import pytest
 import yaml
 
-from rti_taichi.sweep import available_cores, fit_growth_rate, load_sweep
+from rti_taichi.app.sweep import available_cores, fit_growth_rate, load_sweep
 
 # 16 x 32 particles to t* = 0.3: a few seconds per member, mostly Taichi start-up
 TINY_BASE = {

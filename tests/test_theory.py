@@ -1,11 +1,11 @@
-"""Linear RTI theory (rti_taichi.theory): limits, independent re-derivations, reference data."""
+"""Linear RTI theory (rti_taichi.analysis.theory): limits, independent re-derivations, reference data."""
 
 import math
 
 import numpy as np
 import pytest
 
-from rti_taichi import theory as T
+from rti_taichi.analysis import theory as T
 
 TWO_PI = 2.0 * math.pi
 

@@ -12,7 +12,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from rti_taichi.vtk import write_snapshot_vtp
+from rti_taichi.io.vtk import write_snapshot_vtp
 
 DTYPES = {"Float64": "<f8", "Float32": "<f4", "Int32": "<i4", "Int64": "<i8", "UInt8": "<u1"}
 

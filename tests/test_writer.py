@@ -3,7 +3,7 @@ import threading
 
 import pytest
 
-from rti_taichi.writer import BackgroundWriter
+from rti_taichi.io.writer import BackgroundWriter
 
 
 def test_jobs_run_in_order_on_another_thread():

@@ -26,8 +26,8 @@ Two Laplacians are available (``solver.viscous_form``):
 
 import taichi as ti
 
-from .kernel import kernel_f
-from .operators import DIM
+from ..sph.kernel import kernel_f
+from ..sph.operators import DIM
 
 
 @ti.kernel

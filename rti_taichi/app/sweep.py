@@ -28,7 +28,7 @@ line); ``returncode``; ``wall_s`` (wall time of the member's process); ``steps``
 ``t_star_end``, ``n_particles`` (from summary.json); ``a0``, ``growth_measured`` [1/s],
 ``growth_fit_points``, ``growth_fit`` (the method, see :func:`measured_growth`);
 ``growth_viscous``, ``growth_inviscid`` [1/s] (linear theory,
-:func:`rti_taichi.theory.growth_rate_for_case`); the same three per unit t*
+:func:`rti_taichi.analysis.theory.growth_rate_for_case`); the same three per unit t*
 (``*_star``); ``y_spike_t<T>``, ``y_bubble_t<T>`` [m] at each snapshot time T (from the
 snapshot files); ``run_dir`` (relative to the sweep folder).
 
@@ -67,8 +67,8 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
-from . import output
-from .config import (ConfigError, check_name, load_config, parse_override, plain_name,
+from ..io import output
+from ..config import (ConfigError, check_name, load_config, parse_override, plain_name,
                      read_yaml)
 
 SWEEP_KEYS = ("name", "base", "base_config", "grid", "members")
@@ -343,7 +343,7 @@ def member_state(run_dir: Path, expected: dict | None) -> tuple[str, str]:
         return "fresh", "new"
     if expected is None:  # invalid configuration: the run fails before touching the folder
         return "fresh", "invalid configuration"
-    from . import checkpoint
+    from ..io import checkpoint
     if checkpoint.pickles(run_dir / "checkpoints"):
         return "conflict", (f"{run_dir.name}/checkpoints holds a pickle, which rti-taichi "
                             f"never opens (it can run code); remove the folder to re-run")
@@ -393,7 +393,7 @@ def _threads_here(threads):
     """Taichi threads for a member started on this host (dask: on the worker)."""
     if threads:
         return int(threads)
-    from .runtime import threads_from_env
+    from ..sph.runtime import threads_from_env
     env = threads_from_env()
     if env:
         return env
@@ -631,13 +631,13 @@ def _amplitude_key(rows: list[dict]) -> str:
 
 
 def measured_growth(rows: list[dict], cfg) -> tuple[float, int, float, str]:
-    """(n [1/s], points, a0, method): :func:`rti_taichi.analysis.fit_growth` on the
+    """(n [1/s], points, a0, method): :func:`rti_taichi.analysis.growth.fit_growth` on the
     mode amplitude when that module and column exist, else :func:`fit_growth_rate`."""
     if not rows:
         return math.nan, 0, math.nan, ""
     key = _amplitude_key(rows)
     try:
-        from .analysis import fit_growth
+        from ..analysis.growth import fit_growth
     except ImportError:
         fit_growth = None
     if fit_growth is not None and key == "mode_amplitude" and cfg is not None:
@@ -656,7 +656,7 @@ def measured_growth(rows: list[dict], cfg) -> tuple[float, int, float, str]:
 
 def theory_rates(cfg) -> dict:
     """Linear-theory growth rates [1/s] of the member's mode (NaN where not defined)."""
-    from .theory import growth_rate_for_case
+    from ..analysis.theory import growth_rate_for_case
 
     nan = {"viscous": math.nan, "inviscid": math.nan}
     if cfg is None or cfg.case.kind != "rti":
@@ -673,7 +673,7 @@ def theory_rates(cfg) -> dict:
 
 
 def _snapshot_tips(run_dir: Path, t: float, rows: list[dict]) -> tuple[float, float]:
-    from .diagnostics import tips
+    from ..isph.diagnostics import tips
 
     snap = run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
     if snap.is_file():
@@ -833,7 +833,7 @@ def execute(sw: Sweep, engine: str = "local", workers: int | None = None,
         raise SweepError(f"--workers must be >= 1, got {workers}")
     if threads_per_run is not None and threads_per_run < 1:
         raise SweepError(f"--threads-per-run must be >= 1, got {threads_per_run}")
-    from .runfolder import prepare_sweep_folder
+    from ..io.runfolder import prepare_sweep_folder
     folder = prepare_sweep_folder(sw.folder)
     (folder / "logs").mkdir(exist_ok=True)
     output.write_text(folder / "sweep.yaml", sw.text)

@@ -51,14 +51,14 @@ STILL_CLEARANCE = 0.15      # spike tip height, in units of the box width H, for
 
 
 def demo_config(overrides: list[str] | None = None):
-    from .config import load_config
+    from ..config import load_config
 
     return load_config(data=DEMO_CONFIG, overrides=overrides)
 
 
 def _is_demo_folder(path: Path) -> bool:
     """An earlier demo's folder: this program's demo.gif or still.png is in it."""
-    from . import output
+    from ..io import output
 
     return output.is_own(path / "demo.gif") or output.is_own(path / "still.png")
 
@@ -67,7 +67,7 @@ def write_gif_and_still(run_dir, cfg, log=print) -> tuple[Path | None, Path | No
     """demo.gif (every GIF_STRIDE-th frame and the last, GIF_HEIGHT px) and still.png
     (STILL_HEIGHT px, see the module docstring), re-rendered from frames/framedata_*.npz."""
     from .figures import field_values, framedata_files, make_renderer, read_state
-    from .video import save_png, write_gif
+    from ..io.video import save_png, write_gif
 
     run_dir = Path(run_dir)
     files = framedata_files(run_dir)
@@ -104,10 +104,10 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
              overrides: list[str] | None = None, log=print) -> int:
     """Run the demo into ``out``; returns the run's exit code."""
     from .runner import Run, prepare_folder
-    from .runtime import init_taichi
+    from ..sph.runtime import init_taichi
 
     t0 = time.perf_counter()
-    from .runfolder import RunFolderError, resolve
+    from ..io.runfolder import RunFolderError, resolve
 
     out = Path(out).expanduser()
     if out.is_dir() and any(out.iterdir()) and not (overwrite or _is_demo_folder(out)):

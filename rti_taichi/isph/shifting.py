@@ -22,7 +22,7 @@ with the corrective gradient of eq. (5) (``solver.shifting_velocity_correction``
 
 import taichi as ti
 
-from .operators import velocity_gradient
+from ..sph.operators import velocity_gradient
 
 
 @ti.kernel

@@ -17,7 +17,7 @@ def threads_from_env() -> int | None:
     """The thread cap of ``RTI_TAICHI_THREADS`` (None if unset or empty); a ConfigError
     naming the variable if it is not a whole number in [1, MAX_THREADS].  Checked by the
     CLI before any folder is touched."""
-    from .config import ConfigError
+    from ..config import ConfigError
 
     text = os.environ.get(THREADS_ENV, "").strip()
     if not text:

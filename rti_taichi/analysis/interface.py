@@ -9,7 +9,7 @@ Method (host side, NumPy + SciPy, vectorised; nothing here touches the solver):
 2. **Grid.**  Nodes ``(i dg, j dg)``, ``i = 0..2 nx``, ``dg = dx/2`` (the box's edges
    included), so the field is sampled at twice the particle resolution.
 3. **Shepard interpolation** of the colour (0 light, 1 heavy) with the quintic spline of
-   :mod:`rti_taichi.kernel` (eq. 8 of the seed paper, support 3h):
+   :mod:`rti_taichi.sph.kernel` (eq. 8 of the seed paper, support 3h):
    ``C(g) = sum_j C_j W(|g - r_j|, h) / sum_j W(|g - r_j|, h)`` -- eq. (12) of the paper
    evaluated at grid nodes instead of particles.  Neighbours: ``scipy.spatial.cKDTree``
    (``sparse_distance_matrix`` between a block of nodes and the particles, block by block
@@ -77,7 +77,7 @@ def smoothed_colour_grid(x, y, phase, width: float, height: float, dx: float, h:
     """(gx, gy, C): grid axes and the Shepard-smoothed colour, ``C.shape == (len(gy), len(gx))``."""
     from scipy.spatial import cKDTree
 
-    from .kernel import SUPPORT, w_numpy  # (kernel.py imports Taichi: not at module level,
+    from ..sph.kernel import SUPPORT, w_numpy  # (kernel.py imports Taichi: not at module level,
     #                                       so the command line starts without it)
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
@@ -142,16 +142,16 @@ def to_csv_text(lines: list[np.ndarray]) -> str:
 
 
 def write_interface_csv(path, lines: list[np.ndarray]) -> Path:
-    from . import output
+    from ..io import output
 
     output.write_text(path, to_csv_text(lines))
     return Path(path)
 
 
 def read_interface_csv(path) -> list[np.ndarray]:
-    """The polylines of an interface file; :class:`rti_taichi.output.DataError` (one line
+    """The polylines of an interface file; :class:`rti_taichi.io.output.DataError` (one line
     naming the file) if it is missing, truncated or not such a table."""
-    from . import output
+    from ..io import output
 
     rows = output.read_csv(path, required=("segment", "x", "y"))
     if not rows:
@@ -182,9 +182,9 @@ def load_or_extract(run_dir, t: float, cfg=None) -> list[np.ndarray] | None:
     if not snap.is_file():
         return None
     if cfg is None:
-        from .config import load_config
+        from ..config import load_config
         cfg = load_config(run_dir / "config.yaml")
-    from . import output
+    from ..io import output
 
     arrays = output.load_npz(snap, keys=("x", "y", "phase"), what="snapshot")
     return extract_cfg(arrays, cfg)

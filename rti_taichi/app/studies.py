@@ -1,7 +1,7 @@
 """Validation studies: ``rti-taichi study convergence | density-ratio | bond | he1999``.
 
 Each study is a small set of runs (its *members*) executed by the sweep machinery
-(:func:`rti_taichi.sweep.execute`: one ``rti-taichi run`` process per member, a local pool
+(:func:`rti_taichi.app.sweep.execute`: one ``rti-taichi run`` process per member, a local pool
 of ``--workers`` processes, default 1, since each run already uses several Taichi
 threads; members already complete are skipped on a re-run, interrupted ones resumed),
 then post-processed into the study folder (default ``renders/studies/<study>/``)::
@@ -59,8 +59,10 @@ from typing import Sequence
 import numpy as np
 import yaml
 
-from . import interface, output
-from .config import Config, ConfigError, load_config
+from ..analysis import interface
+
+from ..io import output
+from ..config import Config, ConfigError, load_config
 
 STUDIES = ("convergence", "density-ratio", "bond", "he1999")
 DEFAULT_ROOT = Path("renders") / "studies"
@@ -132,7 +134,7 @@ class StudyRun:
     kind: str
     folder: Path
     base_cfg: Config
-    sweep: object                       # rti_taichi.sweep.Sweep
+    sweep: object                       # rti_taichi.app.sweep.Sweep
     configs: dict                       # member name -> Config
     sources: dict = field(default_factory=dict)   # member name -> where its config is from
     returncode: int = 0
@@ -145,7 +147,7 @@ class StudyRun:
 
 def build(kind: str, folder, base_path, base_overrides: list[str],
           members: list[tuple[str, dict]], sources: dict | None = None) -> StudyRun:
-    """The study as a :class:`rti_taichi.sweep.Sweep` (validated: a bad value is a
+    """The study as a :class:`rti_taichi.app.sweep.Sweep` (validated: a bad value is a
     StudyError before anything runs)."""
     from .sweep import Member, Sweep
 
@@ -181,7 +183,7 @@ def build(kind: str, folder, base_path, base_overrides: list[str],
 def _threads(threads: int | None) -> int | None:
     if threads:
         return int(threads)
-    from .runtime import threads_from_env
+    from ..sph.runtime import threads_from_env
     return threads_from_env()
 
 
@@ -269,7 +271,7 @@ def particle_tips(md: MemberData, t: float) -> tuple[float, float]:
         return float(r["y_spike"]), float(r["y_bubble"])
     snap = md.run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
     if snap.is_file():
-        from .diagnostics import tips
+        from ..isph.diagnostics import tips
         z = output.load_npz(snap, keys=("y", "phase"), what="snapshot")
         return tips(z["y"], z["phase"])
     return math.nan, math.nan
@@ -295,7 +297,7 @@ def crossings_at_x(lines, x0: float) -> np.ndarray:
 
 def tip_abscissae(cfg: Config) -> tuple[float, float]:
     """x of the spike (lowest initial interface) and of the bubble (highest)."""
-    from .cases import interface_height
+    from ..isph.cases import interface_height
 
     xs = np.linspace(0.0, cfg.case.width, 2001)
     yi = interface_height(cfg, xs)
@@ -305,7 +307,7 @@ def tip_abscissae(cfg: Config) -> tuple[float, float]:
 def growth(md: MemberData) -> dict:
     """Measured (analysis.fit_growth on mode_amplitude) and theory growth rates, 1/s and
     per unit t* (``*_star``)."""
-    from .analysis import compare_with_initial_value, fit_growth, theory_rates
+    from ..analysis.growth import compare_with_initial_value, fit_growth, theory_rates
 
     c = md.cfg
     unit = c.derived().time_unit
@@ -833,7 +835,7 @@ def montage(st: StudyRun, data: list[MemberData], stages: dict, name="stages.png
 
 def _atwood_curve(st: StudyRun, n_points: int = 60):
     """Viscous / inviscid theory n* against A, at the base's Re, Bo and viscosity rule."""
-    from .analysis import theory_rates
+    from ..analysis.growth import theory_rates
 
     base = copy.deepcopy(st.sweep.base)
     A = np.linspace(0.02, 0.985, n_points)
@@ -849,7 +851,7 @@ def _atwood_curve(st: StudyRun, n_points: int = 60):
 
 
 def report_density_ratio(st: StudyRun, log=print) -> Path:
-    from .theory import atwood
+    from ..analysis.theory import atwood
 
     data = [member_data(st, m) for m in st.members]
     res, stages = [], {}
@@ -1014,7 +1016,7 @@ def bond(bonds: Sequence = (20, 50, 100, 500, "inf"), out=None, amplitude: float
 
 
 def _bond_curve(st: StudyRun, bo: np.ndarray):
-    from .analysis import theory_rates
+    from ..analysis.growth import theory_rates
 
     base = copy.deepcopy(st.sweep.base)
     visc, invisc = [], []
@@ -1029,7 +1031,7 @@ def _bond_curve(st: StudyRun, bo: np.ndarray):
 
 
 def report_bond(st: StudyRun, log=print) -> Path:
-    from .theory import critical_bond
+    from ..analysis.theory import critical_bond
 
     data = [member_data(st, m) for m in st.members]
     bo_c = critical_bond(st.base_cfg.case.interface.mode)
@@ -1185,7 +1187,7 @@ def he1999(out=None, nx=None, t_end=None, workers: int = 1, threads=None, render
 def he1999_comparison(md: MemberData) -> dict:
     """Our tips (in units of H) at the snapshot times against the table interpolated
     there, over the table's time range; the centreline interface tips are compared."""
-    from .theory import load_he1999
+    from ..analysis.theory import load_he1999
 
     t_he, yb_he, ys_he = load_he1999()
     yb_he, ys_he = yb_he / HE_H, ys_he / HE_H

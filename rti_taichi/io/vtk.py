@@ -14,7 +14,7 @@ but has no PolyData (``.vtp``) support at all.  The format is the one documented
 "VTK File Formats" (XML, ``format="binary"``: each DataArray is base64 of a UInt64 byte
 count followed by the raw little-endian values), readable by VTK's
 vtkXMLPolyDataReader, ParaView and VisIt.  Both files are written atomically (temporary
-file + os.replace, through :func:`rti_taichi.output.write_text`).
+file + os.replace, through :func:`rti_taichi.io.output.write_text`).
 """
 from __future__ import annotations
 

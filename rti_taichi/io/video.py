@@ -3,10 +3,10 @@
 Every writer produces its output under a temporary name in the destination directory
 and renames it into place (``os.replace``) only once the file is complete, so a crash
 never leaves a file that looks finished.  The MP4 is written under a temporary name
-(:func:`rti_taichi.output.tmp_path`) and renamed to ``video.mp4`` by
+(:func:`rti_taichi.io.output.tmp_path`) and renamed to ``video.mp4`` by
 :meth:`VideoWriter.close`; if the ``with`` block raises, the partial file is finalised
 (playable, useful to look at a blown-up run) and renamed to ``<stem>.partial.mp4``.
-Every rename goes through :func:`rti_taichi.output.commit`, so the run folder's manifest
+Every rename goes through :func:`rti_taichi.io.output.commit`, so the run folder's manifest
 knows the file is this program's.
 """
 from __future__ import annotations
@@ -65,7 +65,7 @@ class VideoWriter:
     Frames must all have the same even height and width (yuv420p); they are passed to
     ffmpeg unchanged (``macro_block_size=2``, so imageio never rescales them).
     ``replace_existing=True`` removes a stale ``video.mp4`` left by an earlier run of
-    this program (only if :func:`rti_taichi.output.is_own`) when the writer opens, so
+    this program (only if :func:`rti_taichi.io.output.is_own`) when the writer opens, so
     that a crash of this run cannot leave the old, complete-looking file in place.
     """
 

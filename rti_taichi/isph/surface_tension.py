@@ -24,8 +24,8 @@ side for the same force and drives spurious currents there.
 
 import taichi as ti
 
-from .kernel import kernel_w
-from .operators import grad_w, gradient
+from ..sph.kernel import kernel_w
+from ..sph.operators import grad_w, gradient
 
 
 @ti.kernel

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .config import ConfigError, load_config, parse_override, validate
+from ..config import ConfigError, load_config, parse_override, validate
 
 
 EXIT_USAGE, EXIT_ENVIRONMENT = 2, 1
@@ -52,9 +52,9 @@ def _add_run(sub):
 
 
 def cmd_run(args) -> int:
-    from .runfolder import resolve
+    from ..io.runfolder import resolve
     from .runner import Run, default_run_dir, dry_run_report, prepare_folder
-    from .runtime import threads_from_env
+    from ..sph.runtime import threads_from_env
 
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
     if args.resume:
@@ -68,7 +68,7 @@ def cmd_run(args) -> int:
                          f"drop {' and '.join(clash)} (change keys with --set)")
         if not cfg_path.is_file():
             return _fail(f"--resume: {cfg_path} not found")
-        from .checkpoint import is_mutable
+        from ..io.checkpoint import is_mutable
         for key, _ in (parse_override(o) for o in args.overrides):
             if not is_mutable(key):
                 raise ConfigError(key, "cannot change in a resumed run (the checkpoint "
@@ -192,7 +192,7 @@ def _add_analyze(sub):
 
 
 def cmd_analyze(args) -> int:
-    from .analysis import analyze, main_print
+    from ..analysis.growth import analyze, main_print
 
     run_dir = Path(args.run_dir)
     if not (run_dir / "diagnostics.csv").is_file() or not (run_dir / "config.yaml").is_file():
@@ -218,8 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """The one boundary where errors become one line and an exit code."""
-    from .output import DataError
-    from .runfolder import RunFolderError
+    from ..io.output import DataError
+    from ..io.runfolder import RunFolderError
 
     args = build_parser().parse_args(argv)
     handler = {"run": cmd_run, "analyze": cmd_analyze, "sweep": cmd_sweep,

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .config import auto_neighbour_slots as neighbour_capacity  # noqa: F401 (one home)
+from ..config import auto_neighbour_slots as neighbour_capacity  # noqa: F401 (one home)
 from .kernel import SUPPORT
 
 

@@ -42,8 +42,8 @@ import scipy.sparse as sp
 import taichi as ti
 from pyamg import amg_core
 
-from .kernel import kernel_f
-from .operators import divergence
+from ..sph.kernel import kernel_f
+from ..sph.operators import divergence
 
 
 @ti.kernel

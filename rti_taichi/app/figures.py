@@ -7,7 +7,7 @@
     none is ever half-written) and recorded as this program's; ``rerender.json`` says
     ``"status": "incomplete"`` until the last file is written.  Nothing else in the
     output folder is touched: stale frames of a longer earlier re-render are removed
-    only if this program wrote them (:func:`rti_taichi.output.remove_own`).
+    only if this program wrote them (:func:`rti_taichi.io.output.remove_own`).
 
 ``rti-taichi figure stages RUN_DIR...``
     One column per run, one row per instant: the frame (left half particles, right half
@@ -43,9 +43,9 @@ from typing import Sequence
 
 import numpy as np
 
-from . import output
-from .config import BOUNDS
-from .output import DataError
+from ..io import output
+from ..config import BOUNDS
+from ..io.output import DataError
 
 FIELDS = ("pressure", "speed", "vorticity")
 
@@ -62,7 +62,7 @@ STATE_KEYS = ("t_star", "x", "y", "phase")
 
 class RunDataError(DataError):
     """A run folder lacks what is needed, or an option does not fit it (a user error: one
-    line, exit code 2).  A :class:`~rti_taichi.output.DataError`, so the CLI boundary
+    line, exit code 2).  A :class:`~rti_taichi.io.output.DataError`, so the CLI boundary
     turns it into one line wherever it is raised (the demo and the studies use these
     functions too)."""
 
@@ -78,7 +78,7 @@ def check_image_height(height: int, what: str = "--height") -> int:
 # --------------------------------------------------------------------------- run folder
 def load_run_config(run_dir):
     """The run's resolved configuration (``RUN_DIR/config.yaml``)."""
-    from .config import ConfigError, load_config
+    from ..config import ConfigError, load_config
 
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
@@ -120,7 +120,7 @@ def _what(path) -> str:
 
 
 def read_state(path, keys: tuple[str, ...] = STATE_KEYS) -> dict:
-    """The arrays of a frame-data or snapshot file (:func:`rti_taichi.output.load_npz`:
+    """The arrays of a frame-data or snapshot file (:func:`rti_taichi.io.output.load_npz`:
     never unpickled), checked: ``keys`` present, ``t_star`` a finite number, the
     per-particle arrays 1-D and of one length.  DataError naming the file otherwise."""
     path = Path(path)
@@ -172,7 +172,7 @@ def vorticity_estimate(x, y, vx, vy, width: float, height: float, h: float,
     """
     from scipy.spatial import cKDTree
 
-    from .kernel import dwdr_numpy, w_numpy
+    from ..sph.kernel import dwdr_numpy, w_numpy
 
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
@@ -279,11 +279,11 @@ def field_values(data, field: str, cfg, recorded_field: str | None = None) -> np
 
 def make_renderer(cfg, field: str, image_height: int, value_range=None,
                   per_frame: bool = False):
-    """A :class:`~rti_taichi.render.Renderer` for this run's box and case.
+    """A :class:`~rti_taichi.render.renderer.Renderer` for this run's box and case.
 
     ``value_range``: fixed (lo, hi); ``per_frame``: each frame's own min/max; neither:
     the renderer's default (pressure: the hydrostatic range rho_heavy g H_box)."""
-    from .render import Renderer
+    from ..render.renderer import Renderer
 
     meta = run_meta(cfg)
     if per_frame:
@@ -305,7 +305,7 @@ _FRAME_NAME = re.compile(r"frame_(\d+)\.png")
 
 def remove_stale_frames(frames_dir: Path, n: int) -> list[Path]:
     """Delete ``frame_K.png`` with K >= n in ``frames_dir`` -- only files this program
-    wrote (:func:`rti_taichi.output.remove_own`); returns those it had to keep."""
+    wrote (:func:`rti_taichi.io.output.remove_own`); returns those it had to keep."""
     kept = []
     if not frames_dir.is_dir():
         return kept
@@ -327,7 +327,7 @@ def rerender_run(run_dir, field: str | None = None, image_height: int | None = N
     range for the whole movie, from the 99.5th percentile of |value| of every frame
     (speed [0, s], vorticity [-w, w]) so that colours mean the same in every frame.
     """
-    from .video import encode_frames, save_png
+    from ..io.video import encode_frames, save_png
 
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
@@ -349,7 +349,7 @@ def rerender_run(run_dir, field: str | None = None, image_height: int | None = N
         raise RunDataError(f"--out {out} would overwrite the run's own frames")
     if out.exists() and not out.is_dir():
         raise RunDataError(f"--out {out} exists and is not a folder")
-    from .runfolder import read_marker, write_marker
+    from ..io.runfolder import read_marker, write_marker
 
     fresh = not out.is_dir() or not any(out.iterdir())
     if not fresh and not (out / "rerender.json").is_file() \

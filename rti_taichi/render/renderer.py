@@ -27,7 +27,7 @@ interpolated fields) are allocated once in ``__init__``; text is drawn with Pill
 on the numpy image after the kernels (static text is pre-rendered once).
 
 Importing this module does not start Taichi; the first :meth:`Renderer.render` call goes
-through the idempotent ``rti_taichi.runtime.init_taichi()`` (so Taichi is never
+through the idempotent ``rti_taichi.sph.runtime.init_taichi()`` (so Taichi is never
 auto-initialised with its f32 defaults).
 """
 import math
@@ -795,7 +795,7 @@ class Renderer:
         Also fills :attr:`field`, :attr:`phase_field`, :attr:`mask` (right half plus a
         2-pixel strip) and :attr:`last_range`.
         """
-        from rti_taichi.runtime import init_taichi
+        from rti_taichi.sph.runtime import init_taichi
 
         init_taichi()   # idempotent; never let Taichi auto-initialise in f32
         x = np.ascontiguousarray(x, dtype=np.float64).ravel()
@@ -879,7 +879,7 @@ def demo_state(n: int = 20000, width: float = 1.0, height: float = 2.0, rho_ligh
 def benchmark(n: int = 20000, image_height: int = 720, repeats: int = 20,
               right_field: str = "pressure", save: str | None = None) -> dict:
     """Time :meth:`Renderer.render` (after a warm-up frame that compiles the kernels)."""
-    from rti_taichi.runtime import init_taichi
+    from rti_taichi.sph.runtime import init_taichi
 
     init_taichi()
     x, y, phase, p, speed, vort, dx, h = demo_state(n, t=0.8, jitter=0.15)
@@ -901,7 +901,7 @@ def benchmark(n: int = 20000, image_height: int = 720, repeats: int = 20,
         rd.render_box(x, y, phase, vals)
         ktimes.append(time.perf_counter() - a)
     if save:
-        from rti_taichi.video import save_png
+        from rti_taichi.io.video import save_png
         save_png(img, save)
     return dict(n=x.size, image_shape=img.shape, init_s=t1 - t0, first_frame_s=t2 - t1,
                 frame_ms_median=1e3 * float(np.median(times)),
@@ -909,7 +909,7 @@ def benchmark(n: int = 20000, image_height: int = 720, repeats: int = 20,
                 kernels_ms_median=1e3 * float(np.median(ktimes)))
 
 
-if __name__ == "__main__":   # python -m rti_taichi.render [n] [image_height]
+if __name__ == "__main__":   # python -m rti_taichi.render.renderer [n] [image_height]
     import sys
 
     n_ = int(sys.argv[1]) if len(sys.argv) > 1 else 20000

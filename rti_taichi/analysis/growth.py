@@ -9,7 +9,7 @@ Window rule: from t = 0 up to the first time a(t) exceeds ``upper`` * a0 (defaul
 and never past k a = 0.5 (beyond it the mode is no longer linear), nor past the first
 non-finite value.  At least :data:`FIT_MIN_POINTS` rows are required in the window,
 otherwise the fit reports NaN; a diagnostics file with fewer rows than that is refused
-(:class:`rti_taichi.output.DataError`: one line naming the file).
+(:class:`rti_taichi.io.output.DataError`: one line naming the file).
 
 Two references.  The normal-mode rate n (Chandrasekhar) is what a run approaches only
 after the start-up transient: from rest the vorticity layer at the interface takes time to
@@ -32,8 +32,10 @@ import numpy as np
 from scipy.integrate import trapezoid
 from scipy.optimize import curve_fit
 
-from . import output, theory
-from .config import load_config
+from ..io import output
+
+from . import theory
+from ..config import load_config
 
 # The cosh fit has two parameters (log A, n); below 5 rows in the window it is not
 # trusted (NaN).  A diagnostics.csv with fewer data rows than that can never give a rate,

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .config import Config
+from ..config import Config
 
 
 def lattice(width: float, height: float, nx: int, ny: int) -> np.ndarray:

@@ -35,11 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import checkpoint, output
-from .config import Config
-from .diagnostics import COLUMNS, row
-from .runfolder import RunFolderError, lock_folder, prepare_folder  # noqa: F401 (re-exported)
-from .writer import BackgroundWriter
+from ..io import checkpoint, output
+from ..config import Config
+from ..isph.diagnostics import COLUMNS, row
+from ..io.runfolder import RunFolderError, lock_folder, prepare_folder  # noqa: F401 (re-exported)
+from ..io.writer import BackgroundWriter
 
 EXIT_OK, EXIT_USAGE, EXIT_DIVERGED = 0, 2, 3
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -139,7 +139,7 @@ class Run:
     def _make_renderer(self, sim):
         if not self.render_enabled:
             return None
-        from .render import Renderer, value_range_for
+        from ..render.renderer import Renderer, value_range_for
         c, d = self.cfg.case, sim.d
         meta = {"density_ratio": c.density_ratio, "reynolds": c.reynolds,
                 "bond": c.bond if d.sigma > 0 else None, "rho_heavy": d.rho_heavy,
@@ -171,7 +171,7 @@ class Run:
         sim.timers.render += time.perf_counter() - t0
 
     def _write_frame(self, index: int, img: np.ndarray, data: dict, to_video: bool = True):
-        from .video import save_png
+        from ..io.video import save_png
         save_png(img, self.run_dir / "frames" / f"frame_{index:05d}.png")
         output.save_npz(self.run_dir / "frames" / f"framedata_{index:05d}.npz", **data)
         if to_video and self.video_writer is not None:
@@ -203,7 +203,7 @@ class Run:
             self.video_writer.close()
             self.video_writer = None
             return
-        from .video import encode_frames
+        from ..io.video import encode_frames
         # only complete frames of this run: frame_00000.png ... frame_<n-1>.png.  A kill
         # during a PNG write leaves frame_00012.tmp-<pid>.png, which the glob also sees,
         # and a resumed run rewrites the frames after its checkpoint.
@@ -215,7 +215,7 @@ class Run:
 
     def _diagnostics(self, sim):
         """A diagnostics row and the arrays of the current state (at r^{n+1})."""
-        from . import boundary, operators
+        from ..sph import boundary, operators
         sim.refresh_geometry()
         boundary.fill_ghost_velocity_div(sim.st, sim.st.v)
         operators.divergence_field(sim.st, sim.st.v, sim.st.div, sim.h)
@@ -324,9 +324,9 @@ class Run:
                 self.video_writer.abort()
 
     def _execute(self, t_wall0: float) -> int:
-        from .neighbours import NeighbourOverflow
-        from .runtime import init_taichi
-        from .solver import Diverged, Simulation
+        from ..sph.neighbours import NeighbourOverflow
+        from ..sph.runtime import init_taichi
+        from ..isph.solver import Diverged, Simulation
 
         cfg = self.cfg
         state = None
@@ -359,7 +359,7 @@ class Run:
         self.renderer = self._make_renderer(sim)
         self.writer = BackgroundWriter()
         if self.renderer is not None and not self.resume:
-            from .video import VideoWriter
+            from ..io.video import VideoWriter
             self.video_writer = VideoWriter(self.run_dir / "video.mp4", fps=20)
         self.start_step, self.start_t_star = sim.step_count, sim.t_star
         self.limit_counts: dict[str, int] = {}
@@ -480,10 +480,10 @@ class Run:
         output.save_npz(self.run_dir / "snapshots" / f"snapshot_t{t:g}.npz",
                         t_star=t_star, **arrays)
         if self.cfg.output.vtk:
-            from .vtk import write_snapshot_vtp
+            from ..io.vtk import write_snapshot_vtp
             write_snapshot_vtp(self.run_dir, t, arrays)
         try:  # interface_t<T>.csv: post-processing, it must never stop a run
-            from .interface import write_for_snapshot
+            from ..analysis.interface import write_for_snapshot
             write_for_snapshot(self.run_dir, t, arrays, self.cfg)
         except Exception as exc:
             self.log(f"warning: interface_t{t:g}.csv not written "
@@ -496,8 +496,8 @@ def right_values(field: str, arrays: dict, sim) -> np.ndarray:
         return arrays["p"]
     if field == "speed":
         return np.hypot(arrays["vx"], arrays["vy"])
-    from .boundary import fill_ghost_velocity_noslip
-    from .operators import vorticity_field
+    from ..sph.boundary import fill_ghost_velocity_noslip
+    from ..sph.operators import vorticity_field
     fill_ghost_velocity_noslip(sim.st, sim.st.v)
     vorticity_field(sim.st, sim.st.div, sim.h)  # geometry is fresh (see _diagnostics)
     return sim.by_id(sim.st.div.to_numpy()[: sim.st.n_fluid])
@@ -505,7 +505,7 @@ def right_values(field: str, arrays: dict, sim) -> np.ndarray:
 
 def dry_run_report(cfg: Config) -> str:
     """Derived quantities, the first time step and its limit, a memory estimate."""
-    from .config import resource_estimate
+    from ..config import resource_estimate
     d = cfg.derived()
     s = cfg.solver
     lim = {"viscous": s.viscous_coeff * d.h ** 2 / max(d.mu_heavy / d.rho_heavy,

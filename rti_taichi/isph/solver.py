@@ -19,12 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from . import boundary, operators, shifting, surface_tension, viscosity
+from ..sph import boundary, operators
+
+from . import shifting, surface_tension, viscosity
 from .cases import initial_state
-from .config import Config
-from .kernel import SUPPORT
-from .neighbours import NeighbourGrid
-from .particles import ParticleState
+from ..config import Config
+from ..sph.kernel import SUPPORT
+from ..sph.neighbours import NeighbourGrid
+from ..sph.particles import ParticleState
 from .pressure import PressureSolver, project_velocity
 
 
