@@ -81,12 +81,13 @@ class StudyError(ConfigError):
 
 # ============================================================ configuration helpers
 def config_path(name: str) -> Path:
-    """A case file of ``configs/``: from the working directory, else the source tree."""
-    for root in (Path.cwd() / "configs", Path(__file__).resolve().parents[1] / "configs"):
-        if (root / name).is_file():
-            return root / name
-    raise StudyError(f"case file configs/{name} not found (run from the repository, "
-                     f"or from a folder that has configs/{name})")
+    """A packaged case file (:mod:`rti_taichi.config.packaged`): nothing depends on the
+    working folder."""
+    from ..config import packaged
+    try:
+        return packaged.path(name)
+    except KeyError:
+        raise StudyError(f"no packaged case {name!r} (rti-taichi cases lists them)") from None
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
