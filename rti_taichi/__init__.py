@@ -9,4 +9,6 @@ import os as _os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
+# The one version number: pyproject.toml reads it at build time ([tool.setuptools.dynamic]),
+# ``rti-taichi --version`` prints it.
 __version__ = "0.2.0"

@@ -62,7 +62,7 @@ class Budget:
 @pytest.fixture(autouse=True)
 def plenty_of_memory(monkeypatch):
     """Results must not depend on this machine's memory (tests of the limit set it)."""
-    monkeypatch.setattr(config, "_physical_memory", lambda: 1 << 50)
+    monkeypatch.setattr(config.bounds, "_physical_memory", lambda: 1 << 50)
 
 
 def with_keys(**dotted):
@@ -365,7 +365,7 @@ def test_output_counts_are_limited(overrides, key, part):
     (["output.frame_height=4320"], "output.frame_height"),
 ])
 def test_memory_beyond_the_machine_is_refused(monkeypatch, overrides, key):
-    monkeypatch.setattr(config, "_physical_memory", lambda: 100_000_000)
+    monkeypatch.setattr(config.bounds, "_physical_memory", lambda: 100_000_000)
     assert load_config()                                  # ~50 MB fits
     with pytest.raises(ConfigError) as err:
         load_config(overrides=overrides)
@@ -375,7 +375,7 @@ def test_memory_beyond_the_machine_is_refused(monkeypatch, overrides, key):
 
 
 def test_physical_memory_is_read():
-    assert config._physical_memory() > 0   # (the fixture's value)
+    assert config.bounds._physical_memory() > 0   # (the fixture's value)
     assert config._FALLBACK_MEMORY == 8 << 30
 
 

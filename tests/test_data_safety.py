@@ -503,3 +503,115 @@ def test_planted_user_files_survive_every_refusal_and_overwrite(tmp_path, tiny_r
     assert (run / "frames" / "annotated.png").read_bytes() == b"user"
     assert (run / "checkpoints" / "model.pt").read_bytes() == b"user"
     assert check() == stamps
+
+
+# ------------------------------------------- a second reading: links and bombs in folders
+def test_a_symlinked_lock_file_is_never_written_through(tmp_path, tiny_run):
+    victim = tmp_path / "thesis.txt"
+    victim.write_text("PRECIOUS\n")
+    run = copy_run(tiny_run, tmp_path / "run")
+    (run / output.LOCK_NAME).unlink()
+    (run / output.LOCK_NAME).symlink_to(victim)
+    for args in (["run", *TINY, "-o", run, "--overwrite"], ["run", "--resume", run]):
+        res = rti(*args)
+        assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+        assert victim.read_text() == "PRECIOUS\n", args
+
+
+@pytest.mark.parametrize("link", ["manifest", "frames"])
+def test_resume_never_writes_through_a_link_in_the_folder(tmp_path, tiny_run, link):
+    victim_dir = tmp_path / "photos"
+    victim_dir.mkdir()
+    (victim_dir / "frame_00001.png").write_bytes(b"holiday")
+    victim = tmp_path / "notes.txt"
+    victim.write_text("mine\n")
+    run = copy_run(tiny_run, tmp_path / "run")
+    if link == "manifest":
+        (run / output.MANIFEST).unlink()
+        (run / output.MANIFEST).symlink_to(victim)
+    else:
+        shutil.rmtree(run / "frames")
+        (run / "frames").symlink_to(victim_dir)
+    before = fingerprint(tmp_path / "photos"), victim.read_text()
+    one_line_error(rti("run", "--resume", run, "--set", "time.t_end=0.3"), 2, "symlink")
+    assert (fingerprint(tmp_path / "photos"), victim.read_text()) == before
+
+
+def test_an_npz_that_declares_gigabytes_is_refused_unread(tmp_path):
+    """A deflated .npz of a few kB whose header declares 2^40 float64: refused from the
+    header, before any allocation."""
+    import io
+    import zipfile
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "<f8", "fortran_order": False, "shape": (1 << 40,)})
+    path = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("x.npy", header.getvalue() + b"\0" * 4096)
+    t0 = time.perf_counter()
+    with pytest.raises(output.DataError, match="GB"):
+        output.load_npz(path, ("x",))
+    assert time.perf_counter() - t0 < 1
+
+
+def test_a_fifo_or_a_huge_sparse_file_is_refused_unread(tmp_path):
+    fifo = tmp_path / "diagnostics.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(output.DataError, match="not a regular file"):
+        output.read_csv(fifo)
+    sparse = tmp_path / "big.csv"
+    with open(sparse, "wb") as f:
+        f.truncate(output.MAX_READ_BYTES + 1)
+    with pytest.raises(output.DataError, match="MiB"):
+        output.read_csv(sparse)
+
+
+def test_a_user_file_is_never_replaced_by_a_write(tmp_path, tiny_run):
+    """The writers themselves refuse to replace a file this program did not write, in
+    a run folder (a user's file under one of our names) and outside one."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    (run / "summary.json").write_text("{\"mine\": true}\n")     # a user's edit
+    with pytest.raises(output.DataError, match="not written by rti-taichi"):
+        output.write_json(run / "summary.json", {})
+    assert json.loads((run / "summary.json").read_text()) == {"mine": True}
+    elsewhere = tmp_path / "paper.png"
+    elsewhere.write_bytes(b"figure 3")
+    with pytest.raises(output.DataError):
+        output.atomic_write_bytes(elsewhere, b"ours")
+    assert elsewhere.read_bytes() == b"figure 3"
+    output.atomic_write_bytes(elsewhere, b"ours", replace_foreign=True)   # --overwrite
+    assert elsewhere.read_bytes() == b"ours"
+
+
+def test_resume_does_not_touch_a_nested_run_folder(tmp_path, tiny_run):
+    run = copy_run(tiny_run, tmp_path / "run")
+    inner = copy_run(tiny_run, run / "frames" / "inner")
+    tmp_of_inner = inner / (output.TMP_PREFIX + "busy-diagnostics.csv")
+    tmp_of_inner.write_text("being written\n")
+    from rti_taichi.io import runfolder
+    runfolder.remove_temporaries(run)
+    assert tmp_of_inner.exists()
+
+
+def test_a_sweep_member_key_cannot_lead_out_of_the_sweep_folder(tmp_path):
+    from rti_taichi.app.sweep import load_sweep
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    f = tmp_path / "trav.yaml"
+    f.write_text(f"base: {{resolution: {{nx: 16}}}}\nmembers:\n"
+                 f"  - {{\"x.{victim}/n\": 1}}\n  - {{\"y.../../n\": 2}}\n")
+    sw = load_sweep(f, output_dir=str(tmp_path / "out"))
+    for m in sw.members:
+        assert m.run_dir.parent == tmp_path / "out", m.run_dir
+        assert "/" not in m.name and ".." not in m.name.split("=")[0], m.name
+
+
+def test_a_sweep_of_billions_of_members_is_refused_at_once(tmp_path):
+    f = tmp_path / "big.yaml"
+    values = list(range(40))
+    f.write_text("base: {resolution: {nx: 16}}\ngrid:\n" + "".join(
+        f"  {k}: {values}\n" for k in ("case.bond", "case.reynolds", "case.density_ratio",
+                                       "case.gravity", "case.rho_light", "case.width")))
+    t0 = time.perf_counter()
+    one_line_error(rti("sweep", f, "--dry-run", cwd=tmp_path), 2, "members")
+    assert time.perf_counter() - t0 < 20

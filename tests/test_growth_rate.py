@@ -119,3 +119,114 @@ def test_wall_modes_of_the_benchmark_sine():
         assert abs(abs(w) - 64 / ((4 - j * j) * math.pi) ** 2) < 5e-4
     assert abs(abs(sum(w for _, w in modes)) - 1.0) < 1e-12
     assert wall_modes(load_config(overrides=["case.sides=periodic"])) == [(2 * math.pi, 1 + 0j)]
+
+
+def _fake_run(folder, amplitudes, cfg_overrides=()):
+    """A run folder with only what analyze reads: config.yaml and diagnostics.csv."""
+    from rti_taichi.config import load_config
+
+    folder.mkdir()
+    cfg = load_config(overrides=list(cfg_overrides))
+    (folder / "config.yaml").write_text(cfg.to_yaml())
+    unit = cfg.derived().time_unit
+    lines = ["t_star,t,mode_amplitude"]
+    lines += [f"{0.1 * i:g},{0.1 * i * unit!r},{a!r}" for i, a in enumerate(amplitudes)]
+    (folder / "diagnostics.csv").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def _strict_json(path):
+    def refuse(name):
+        raise ValueError(f"{path}: {name} is not JSON")
+    return json.loads(Path(path).read_text(), parse_constant=refuse)
+
+
+def test_analyze_says_why_it_cannot_fit(tmp_path):
+    """A run whose amplitude leaves the linear window at once: exit 0, one line saying
+    why, and analysis.json strict JSON with null for the numbers it could not compute."""
+    run = _fake_run(tmp_path / "run", [0.01, 0.2, 0.4, 0.8, 1.6, 3.2])
+    res = subprocess.run([sys.executable, "-m", "rti_taichi", "analyze", str(run)],
+                         capture_output=True, text=True, env=ENV, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    first = res.stdout.splitlines()[0]
+    assert first.startswith("no growth rate fitted: 1 row(s) in the fit window before the "
+                            "amplitude passes min(3 a0, 0.5/k)"), res.stdout
+    assert "theory (viscous) 1.145 1/s" in first
+    a = _strict_json(run / "analysis.json")
+    assert a["measured_n"] is None and a["ratio_to_viscous"] is None
+    assert a["ratio_to_initial_value"] is None and a["fit"]["n"] is None
+    assert a["theory_viscous_n"] > 0 and a["fit_error"].startswith("1 row(s)")
+    assert (run / "growth.png").is_file()
+
+
+def test_analyze_of_a_stable_mode_writes_strict_json(tmp_path):
+    """Bo 20 < (2 pi)^2: theory rate 0, so no ratio (null) and the reason; the fit works."""
+    run = _fake_run(tmp_path / "run", [0.0125 * (1 + 0.001 * i) for i in range(20)],
+                    ["case.bond=20"])
+    res = subprocess.run([sys.executable, "-m", "rti_taichi", "analyze", str(run)],
+                         capture_output=True, text=True, env=ENV, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    a = _strict_json(run / "analysis.json")
+    assert a["measured_n"] is not None and a["theory_viscous_n"] == 0.0
+    assert a["ratio_to_viscous"] is None and "stable mode" in a["theory_error"]
+    assert "no comparison with the exact initial-value curve: a stable mode" in res.stdout
+
+
+def test_fit_growth_says_why():
+    import math
+
+    import numpy as np
+
+    from rti_taichi.analysis.growth import FIT_MIN_POINTS, fit_growth
+
+    t = np.arange(0.0, 1.0, 0.1)
+    assert "not positive" in fit_growth(t, np.zeros_like(t), 6.28)["why"]
+    short = fit_growth(t[:FIT_MIN_POINTS - 1], 0.01 * np.cosh(t[:FIT_MIN_POINTS - 1]), 6.28)
+    assert math.isnan(short["n"]) and "before the run ends" in short["why"]
+    blown = 0.01 * np.cosh(t)
+    blown[3] = np.nan
+    assert "a non-finite value at t = 0.3 s" in fit_growth(t, blown, 6.28)["why"]
+    i = np.arange(20)
+    decaying = fit_growth(0.1 * i, 0.0125 * (1 - 0.01 * i), 6.28)   # (curve_fit gives up)
+    assert math.isnan(decaying["n"]) and "does not grow over the window" in decaying["why"]
+    ok = fit_growth(t, 0.01 * np.cosh(1.3 * t), 6.28)
+    assert ok["n"] == pytest.approx(1.3, rel=1e-9) and "why" not in ok
+
+
+def test_json_ready_is_strict():
+    import math
+
+    import numpy as np
+
+    from rti_taichi.analysis.growth import json_ready
+
+    obj = {"a": math.nan, "b": [1.0, math.inf, np.float64(-math.inf)], "c": np.float32(2.5),
+           "d": np.array([1, 2]), "e": (np.int64(3), None, "x"), "f": True}
+    assert json.loads(json.dumps(json_ready(obj), allow_nan=False)) == \
+        {"a": None, "b": [1.0, None, None], "c": 2.5, "d": [1, 2], "e": [3, None, "x"],
+         "f": True}
+
+
+def test_one_growth_fit_and_one_theory_rate_function():
+    """Issue "one home for every formula": the package fits growth only in
+    analysis/growth.py (curve_fit / polyfit nowhere else) and maps a case to its theory
+    rates only there (theory_rates); analyze, the sweep table and the studies call it."""
+    import ast
+
+    package = ROOT / "rti_taichi"
+    fitters, theory_defs, callers = [], [], set()
+    for path in sorted(package.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        rel = path.relative_to(package).as_posix()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr == "polyfit" \
+                    or isinstance(node, ast.Name) and node.id == "curve_fit":
+                fitters.append(rel)
+            if isinstance(node, ast.FunctionDef) and node.name == "theory_rates":
+                theory_defs.append(rel)
+            if isinstance(node, ast.ImportFrom) and node.module \
+                    and node.module.endswith("analysis.growth"):
+                callers.add(rel.split("/")[0] + "/" + rel.split("/")[1])
+    assert set(fitters) == {"analysis/growth.py"}, fitters
+    assert theory_defs == ["analysis/growth.py"], theory_defs
+    assert {"app/sweep", "app/studies", "app/cli.py"} <= callers, callers

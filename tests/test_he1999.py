@@ -101,7 +101,7 @@ def he1999_study(tmp_path_factory):
 
 
 def _worst(num, key):
-    rows = [r for r in num["rows"] if r[key] == r[key]]          # (NaN: t* = 0, no table)
+    rows = [r for r in num["rows"] if r[key] is not None]        # (null: t* = 0, no table)
     worst = max(rows, key=lambda r: r[key])
     return f"max {key} {worst[key]:.4f} H at t* = {worst['t_star']:g}"
 

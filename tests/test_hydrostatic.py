@@ -31,8 +31,9 @@ def test_stratified_stays_at_rest():
     print(f"\nafter t* = 2 ({sim.step_count} steps): max speed {speed:.2e} sqrt(gH) "
           f"(peak {peak / scale:.2e}); pressure error max {rel.max():.2e}, "
           f"mean {rel.mean():.2e} of rho g depth")
-    assert speed < 1e-3
-    assert rel.max() < 0.01
+    # measured (69 steps): 5.5e-4 and 1.29e-3 (README, Validation); held to 1.5x
+    assert speed < 8.0e-4
+    assert rel.max() < 1.9e-3
 
 
 def test_fluid_at_rest_without_gravity_stays_put():

@@ -3,7 +3,8 @@ import numpy as np
 import taichi as ti
 from scipy.integrate import quad
 
-from rti_taichi.sph.kernel import dwdr_numpy, kernel_w, w_numpy
+from rti_taichi.sph.kernel import kernel_w
+from rti_taichi.sph.twins import dwdr_numpy, w_numpy
 from tests.helpers import make_sim
 
 

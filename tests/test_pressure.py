@@ -71,7 +71,7 @@ def test_amg_preconditioned_cg_reduces_residual_fast():
 
 def test_sparsified_proxy_keeps_null_space_and_leaves_matrix_alone():
     """The AMG proxy: symmetric, zero row sums, fewer entries; the input is untouched."""
-    from rti_taichi.isph.pressure import SPARSIFY_TOL, sparsified
+    from rti_taichi.linalg.amg import SPARSIFY_TOL, sparsified
 
     sim = make_sim("resolution.nx=30")
     sim.refresh_geometry()
@@ -103,7 +103,7 @@ def test_lean_cg_is_pyamgs_cg():
     import pyamg
     from scipy.sparse.linalg import LinearOperator
 
-    from rti_taichi.isph.pressure import pcg
+    from rti_taichi.linalg.krylov import pcg
 
     sim = make_sim("resolution.nx=24")
     for _ in range(3):

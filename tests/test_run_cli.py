@@ -1,6 +1,7 @@
 """End-to-end runs through the command line."""
 import csv
 import json
+import os
 import subprocess
 import sys
 
@@ -58,3 +59,17 @@ def test_default_benchmark_run(tmp_path):
     summary = json.load(open(out / "summary.json"))
     print(f"wall {summary['wall_s']} s, {summary['steps']} steps, "
           f"{summary['particle_steps_per_s']} particle-steps/s")
+
+
+def test_progress_of_a_real_run_fits_80_columns_and_ends_at_100(tmp_path):
+    """Not a terminal (captured): a line every 10 %, each within 80 columns, then the last
+    state at 100 % and 'done'.  (The terminal case: test_cli_basics, with tmux.)"""
+    res = subprocess.run([sys.executable, "-m", "rti_taichi", "run", "--no-render",
+                          "-o", str(tmp_path / "run"), "--set", "resolution.nx=16",
+                          "--set", "time.t_end=0.3"], capture_output=True, text=True,
+                         timeout=300, env=dict(os.environ, COLUMNS="80"))
+    assert res.returncode == 0, res.stderr
+    bars = [ln for ln in res.stderr.splitlines() if ln.startswith("t* ")]
+    assert len(bars) >= 3 and "\r" not in res.stderr, res.stderr
+    assert all(len(ln) < 80 for ln in bars), bars
+    assert "100.0%" in bars[-2] and "100.0% done in" in bars[-1], bars

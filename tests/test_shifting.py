@@ -31,6 +31,6 @@ def test_velocity_correction_is_exact_for_a_linear_field():
         drift = np.abs(_linear_velocity(x1) - _linear_velocity(x0)).max(axis=1)
         assert drift.max() > 1e-3 * sim.d.dx
         if correct:
-            assert err.max() < 1e-10
-        else:
-            assert err.max() > 0.5 * drift.max()
+            assert err.max() < 1e-13        # measured 8.9e-16: rounding
+        else:                               # the particle keeps v(x0): err = drift exactly
+            assert np.allclose(err, drift, rtol=1e-12, atol=1e-15)

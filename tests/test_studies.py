@@ -1,4 +1,4 @@
-"""Validation studies (rti_taichi/studies.py): orchestration on tiny configurations.
+"""Validation studies (rti_taichi/app/studies/): orchestration on tiny configurations.
 
 Each study runs 16 x 32 (or 20 x 40) particles to t* = 0.3 with one Taichi thread per
 member: a few seconds per member, mostly Taichi start-up."""
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from rti_taichi.analysis import interface as itf
-from rti_taichi.app.studies import MemberData, _order, stage_times, whole_times
+from rti_taichi.app.studies import MemberData, observed_order, stage_times, whole_times
 
 ENV = dict(os.environ, RTI_TAICHI_THREADS="1")
 
@@ -156,4 +156,4 @@ def test_stage_rule_and_helpers():
     # observed order: differences of a second-order quantity y = 1 + h^2
     h = [1 / 60, 1 / 100, 1 / 200]
     y = [1 + hh ** 2 for hh in h]
-    assert _order([abs(y[1] - y[0]), abs(y[2] - y[1])], h) == pytest.approx(2.0, rel=1e-6)
+    assert observed_order([abs(y[1] - y[0]), abs(y[2] - y[1])], h) == pytest.approx(2.0, rel=1e-6)

@@ -1,4 +1,11 @@
-"""CSF surface tension (seed eqs. (11)-(14)): curvature of a circle, Laplace pressure."""
+"""CSF surface tension (seed eqs. (11)-(14)): curvature of a circle, Laplace pressure.
+
+The static drop is given no ``case.layout``: the droplet's default (``auto``) is the
+layout it was validated on, concentric rings (cases.ring_layout).
+
+Every bound is 1.5x the value measured at 60 across (the README's Validation table
+quotes them), so that a change which makes a claim false fails here.
+"""
 import numpy as np
 import pytest
 
@@ -7,6 +14,16 @@ from tests.helpers import make_sim
 DROP = ["case.kind=droplet", "case.gravity=0", "case.height=1.0", "case.sigma=1.0",
         "case.drop_radius=0.25", "resolution.nx=60", "case.viscosity=0.1",
         "case.viscosity_ratio=1.0"]
+MARGIN = 1.5      # bound / measured value
+
+# |mean kappa R - 1| on the rings, per radius (README: "mean within 0.3 % of 1/R")
+CURVATURE = {0.2: 0.0030, 0.25: 0.0021, 0.3: 0.0015}
+# static drop after t = 1 s: |Delta p R / sigma - 1|, and the capillary number of the
+# spurious currents over t in [0.5, 1] (README: +0.4 %, +2.9 %; Ca <= 1.9e-4)
+LAPLACE = {1.0: (0.0039, 1.87e-4), 10.0: (0.0286, 1.25e-4)}
+# t = 0.3 s, density-scaled CSF: |Delta p R / sigma - 1| and the spurious speed (m/s);
+# plain CSF: the spurious speed (ratio 100: 2.8e-3 vs 1.56 m/s; the README says 1.1)
+SCALED_CSF = {10.0: (0.031, 2.43e-3, 0.130), 100.0: (0.041, 2.81e-3, 1.56)}
 
 
 def _interface_curvature(sim):
@@ -16,23 +33,25 @@ def _interface_curvature(sim):
 
 
 def test_curvature_of_a_circle():
-    """kappa on the particles straddling a circle of radius R is 1/R within 5 % on
-    average; the spread is printed.  Particles on concentric rings, so the interface is a
-    circle; on the initial square lattice (a staircase) the mean is printed too."""
-    for radius in (0.2, 0.25, 0.3):
+    """kappa on the particles straddling a circle of radius R is 1/R on average, within
+    1.5x the error measured (0.15-0.3 %); the spread is printed.  Particles on concentric
+    rings (the default), so the interface is a circle; on the initial square lattice (a
+    staircase) the mean is printed too."""
+    for radius, measured in CURVATURE.items():
         cfg_args = [*DROP, f"case.drop_radius={radius}", "case.density_ratio=1.0"]
-        sim = make_sim(*cfg_args, "case.layout=rings")
+        sim = make_sim(*cfg_args)
+        assert sim.d.layout == "rings"
         sim.refresh_geometry()
         kappa = _interface_curvature(sim)
         mean, spread = kappa.mean(), kappa.std()
-        lattice = make_sim(*cfg_args)
+        lattice = make_sim(*cfg_args, "case.layout=lattice")
         lattice.refresh_geometry()
         kl = _interface_curvature(lattice)
         print(f"\nR = {radius}: kappa mean {mean:.4f} (1/R = {1 / radius:.4f}, "
               f"{100 * (mean * radius - 1):+.1f} %), spread {spread:.3f} "
               f"({100 * spread * radius:.0f} %), {len(kappa)} particles; on the lattice "
               f"{kl.mean():.3f} +- {kl.std():.3f}")
-        assert abs(mean * radius - 1.0) < 0.05
+        assert abs(mean * radius - 1.0) < MARGIN * measured
 
 
 def _laplace(sim, t_end):
@@ -51,15 +70,31 @@ def _laplace(sim, t_end):
     return jump, peak_late, sim.max_speed
 
 
+def test_static_drop_on_the_default_layout():
+    """The droplet with no case.layout key (auto: rings) gives Delta p within 1 % of
+    sigma / R at 60 across: +0.43 % at t = 0.2 s (held to 1.5x, 0.65 %).  On the lattice
+    the same run gives +2.75 % (the staircase interface's capillary waves: +0.3 .. +2.8 %
+    over the first 0.5 s; the rings hold +0.44 .. +0.39 % from t = 0.1 to 1)."""
+    sim = make_sim(*DROP, "case.density_ratio=1.0")
+    assert sim.cfg.case.layout == "auto" and sim.d.layout == "rings"
+    jump, peak, _ = _laplace(sim, 0.2)
+    expected = sim.d.sigma / (sim.cfg.case.drop_radius * sim.width)
+    print(f"\ndefault layout: Delta p = {jump:.4f} (sigma/R = {expected:.4f}, "
+          f"{100 * (jump / expected - 1):+.2f} %) at t = 0.2 s, spurious speed {peak:.2e} m/s")
+    assert abs(jump / expected - 1.0) < MARGIN * 0.0043   # 0.65 %, inside the issue's 1 %
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("ratio", [1.0, 10.0])
 def test_static_drop_laplace_pressure(ratio):
-    """Delta p = sigma / R within 5 % after t = 1 s; spurious currents bounded.
+    """Delta p = sigma / R after t = 1 s, on the droplet's default layout (rings), within
+    1.5x the error measured: +0.4 % at density ratio 1, +2.9 % at 10.
 
-    Bound: CSF on particles carries spurious currents of capillary number
-    Ca = u mu / sigma of order 1e-2 (Brackbill et al. 1992; Morris 2000 for SPH), so we
-    require u_max < 0.02 sigma / mu over the second half of the run."""
-    sim = make_sim(*DROP, f"case.density_ratio={ratio}", "case.layout=rings")
+    Spurious currents: CSF on particles carries currents of capillary number
+    Ca = u mu / sigma of order 1e-2 in the literature (Brackbill et al. 1992; Morris 2000
+    for SPH); these runs measure ~1e-4 over the second half of the run, held to 1.5x."""
+    sim = make_sim(*DROP, f"case.density_ratio={ratio}")
+    assert sim.d.layout == "rings"
     jump, peak, final = _laplace(sim, 1.0)
     d = sim.d
     expected = d.sigma / (sim.cfg.case.drop_radius * sim.width)
@@ -67,8 +102,9 @@ def test_static_drop_laplace_pressure(ratio):
     print(f"\nratio {ratio}: Delta p = {jump:.4f} (sigma/R = {expected:.4f}, "
           f"{100 * (jump / expected - 1):+.1f} %); spurious speed max over t in [0.5, 1] "
           f"{peak:.3e} m/s (Ca = {ca:.2e}), at t = 1 {final:.3e}")
-    assert abs(jump / expected - 1.0) < 0.05
-    assert ca < 0.02
+    err_measured, ca_measured = LAPLACE[ratio]
+    assert abs(jump / expected - 1.0) < MARGIN * err_measured
+    assert ca < MARGIN * ca_measured
 
 
 @pytest.mark.slow
@@ -77,24 +113,26 @@ def test_density_scaled_csf_against_plain_csf(ratio):
     """At high density ratio, plain CSF (f_S / rho_i) accelerates the light side
     rho_h/rho_l times more than the heavy side for the same force; the density-scaled
     delta gives both the same acceleration.  Measured (t = 0.3 s): ratio 10: spurious
-    speed 3.7e-3 vs 0.13 m/s; ratio 100: 1.7e-2 vs 1.1 m/s, and a Laplace jump of 4.08
-    vs 3.08 (sigma/R = 4)."""
+    speed 2.4e-3 vs 0.13 m/s, a Laplace jump of 4.12 vs 3.24 (sigma/R = 4); ratio 100:
+    2.8e-3 vs 1.6 m/s, 4.17 vs 7.13.  Held to 1.5x (the plain speed to 1/1.5x)."""
     out = {}
     for scaled in (True, False):
-        sim = make_sim(*DROP, f"case.density_ratio={ratio}", "case.layout=rings",
+        sim = make_sim(*DROP, f"case.density_ratio={ratio}",
                        f"solver.density_scaled_csf={str(scaled).lower()}")
         jump, peak, _ = _laplace(sim, 0.3)
         out[scaled] = (jump, peak)
         print(f"\nratio {ratio}, density-scaled {scaled}: Delta p = {jump:.3f}, "
               f"spurious speed {peak:.3e} m/s")
     expected = 1.0 / 0.25
-    assert abs(out[True][0] / expected - 1) < 0.05
-    assert out[True][1] < 0.1 * out[False][1]
+    err, speed, plain_speed = SCALED_CSF[ratio]
+    assert abs(out[True][0] / expected - 1) < min(MARGIN * err, 0.05)  # never above 5 %
+    assert out[True][1] < MARGIN * speed
+    assert out[False][1] > plain_speed / MARGIN
 
 
 def test_ring_layout_stays_inside_the_box():
     for radius, nx in ((0.4, 16), (0.25, 16), (0.25, 60)):
-        sim = make_sim(*DROP, f"case.drop_radius={radius}", f"resolution.nx={nx}",
-                       "case.layout=rings")
+        sim = make_sim(*DROP, f"case.drop_radius={radius}", f"resolution.nx={nx}")
+        assert sim.d.layout == "rings"
         x = sim.st.fluid("x")
         assert x.min() > 0 and x.max() < 1.0

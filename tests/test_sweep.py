@@ -8,7 +8,7 @@ import sys
 import pytest
 import yaml
 
-from rti_taichi.app.sweep import available_cores, fit_growth_rate, load_sweep
+from rti_taichi.app.sweep import available_cores, load_sweep
 
 # 16 x 32 particles to t* = 0.3: a few seconds per member, mostly Taichi start-up
 TINY_BASE = {
@@ -82,14 +82,32 @@ def test_unknown_grid_key_is_a_one_line_error(tmp_path):
     assert res.returncode == 2 and "case.bond: expected a non-empty list" in res.stderr
 
 
-def test_local_fit_window():
-    n_true, a0 = 0.8, 0.01
-    rows = [{"t": t, "amplitude": a0 * math.exp(n_true * t)} for t in
-            [0.1 * k for k in range(30)]]
-    n, points, a = fit_growth_rate(rows)
-    # window 1.2 a0 .. 3 a0: t in [ln 1.2, ln 3] / n = [0.23, 1.37] -> 11 rows
-    assert n == pytest.approx(n_true, rel=1e-9) and points == 11 and a == a0
-    assert math.isnan(fit_growth_rate(rows[:3])[0])
+def test_the_table_uses_the_one_growth_fit():
+    """sweep.csv's growth columns are analysis.growth.measure's (the fit of analyze and
+    the studies); where there is no rate, growth_fit says why instead."""
+    import numpy as np
+
+    from rti_taichi.analysis.growth import fit_growth
+    from rti_taichi.app.sweep import Member, MemberInfo, member_growth
+    from rti_taichi.config import load_config
+
+    cfg = load_config(data=json.loads(json.dumps(TINY_BASE)))
+    unit = cfg.derived().time_unit
+    t = np.arange(0.0, 3.0, 0.1) * unit
+    a = 0.05 * np.cosh(0.9 * t / unit)
+    rows = [{"t": ti, "t_star": ti / unit, "mode_amplitude": ai} for ti, ai in zip(t, a)]
+    info = MemberInfo(member=Member("m", {}, None), cfg=cfg, cfg_error="", rows=rows)
+    g = member_growth(info)
+    assert g["n"] == fit_growth(t, a, 2 * math.pi)["n"]
+    assert g["n"] * unit == pytest.approx(0.9, rel=1e-9)
+    assert g["note"].startswith("a0 cosh(n t) on mode_amplitude") and g["viscous"] > 0
+    info.rows = rows[:3]
+    g = member_growth(info)
+    assert math.isnan(g["n"]) and g["note"].startswith("no fit: 3 row(s) in the fit window")
+    info.rows = [{k: v for k, v in r.items() if k != "mode_amplitude"} for r in rows]
+    assert "no mode_amplitude column" in member_growth(info)["note"]
+    bad = MemberInfo(member=Member("m", {}, None), cfg=None, cfg_error="case.bond: must be > 0")
+    assert member_growth(bad)["note"] == "no fit: invalid configuration (case.bond: must be > 0)"
 
 
 # ------------------------------------------------------------- real sweeps

@@ -228,3 +228,22 @@ def test_initial_value_inversion_is_converged_and_refuses_what_it_cannot_do():
     with pytest.raises(ValueError):
         T.interface_amplitude([1.0], **dict(_IV, sigma=drho_g / 30.0), depth_h=1.0,
                               depth_l=1.0)
+
+
+def test_theory_rates_of_a_case():
+    """analysis.growth.theory_rates: the package's one map from a case to its theory rates
+    (analyze, sweeps, studies): growth_rate_for_case with the case's fluids and mode; a
+    stable mode has rate 0; where the theory does not apply, NaN and why."""
+    from rti_taichi.analysis.growth import theory_rates
+    from rti_taichi.config import load_config
+
+    cfg = load_config()
+    d, c = cfg.derived(), cfg.case
+    th = theory_rates(cfg)
+    assert th == T.growth_rate_for_case(c.width, d.gravity, d.rho_light, c.density_ratio,
+                                        d.mu_heavy, d.mu_light, d.sigma, c.interface.mode)
+    assert th["viscous"] == pytest.approx(1.1446251740, rel=1e-8) and "why" not in th
+    stable = theory_rates(load_config(overrides=["case.bond=20"]))
+    assert stable["viscous"] == 0.0 and stable["inviscid"] == 0.0
+    drop = theory_rates(load_config(overrides=["case.kind=droplet"]))
+    assert math.isnan(drop["viscous"]) and "case.kind is droplet" in drop["why"]

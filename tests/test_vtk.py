@@ -99,6 +99,8 @@ def test_vtk_library_reads_the_file(vtk_run):
 
 
 def test_pvd_is_rebuilt_from_the_folder(tmp_path):
+    from rti_taichi.io.runfolder import write_marker
+    write_marker(tmp_path)   # a run folder: its own files may be rewritten (io/output.py)
     n = 5
     arrays = {"x": np.linspace(0, 1, n), "y": np.ones(n), "vx": np.zeros(n), "vy": np.zeros(n),
               "p": np.arange(n, dtype=float), "phase": np.array([0, 1, 0, 1, 1], np.int32)}

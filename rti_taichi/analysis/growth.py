@@ -8,8 +8,14 @@ the early part of the window usable instead of biasing n low.
 Window rule: from t = 0 up to the first time a(t) exceeds ``upper`` * a0 (default 3),
 and never past k a = 0.5 (beyond it the mode is no longer linear), nor past the first
 non-finite value.  At least :data:`FIT_MIN_POINTS` rows are required in the window,
-otherwise the fit reports NaN; a diagnostics file with fewer rows than that is refused
-(:class:`rti_taichi.io.output.DataError`: one line naming the file).
+otherwise the fit reports NaN and why (``why``); a diagnostics file with fewer rows than
+that is refused (:class:`rti_taichi.io.output.DataError`: one line naming the file).
+
+This module is the one home of the growth numbers: :func:`fit_growth` is the package's
+only growth fit and :func:`theory_rates` its only theory-rate function of a case;
+:func:`measure` assembles every number of one run from them (analyze, the sweep table and
+the studies all call it).  analysis.json is strict JSON: a number that could not be
+computed is ``null``, next to a ``*_error`` line saying why.
 
 Two references.  The normal-mode rate n (Chandrasekhar) is what a run approaches only
 after the start-up transient: from rest the vorticity layer at the interface takes time to
@@ -25,6 +31,7 @@ it leaves out.
 """
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -38,47 +45,114 @@ from . import theory
 from ..config import load_config
 
 # The cosh fit has two parameters (log A, n); below 5 rows in the window it is not
-# trusted (NaN).  A diagnostics.csv with fewer data rows than that can never give a rate,
-# so analyze refuses it outright (header only, or cut short) instead of fitting noise.
+# trusted (NaN, and the reason).  A diagnostics.csv with fewer data rows than that can
+# never give a rate, so analyze refuses it outright (header only, or cut short) instead of
+# fitting noise.
 FIT_MIN_POINTS = 5
+UPPER = 3.0                # default end of the window: a(t) = UPPER * a0
+KA_MAX = 0.5               # ... and never past k a = KA_MAX (beyond, the mode is nonlinear)
+AMPLITUDE_COLUMN = "mode_amplitude"
 # the diagnostics columns analyze and its plot use
-DIAGNOSTICS_COLUMNS = ("t_star", "t", "mode_amplitude")
+DIAGNOSTICS_COLUMNS = ("t_star", "t", AMPLITUDE_COLUMN)
+FIT_METHOD = f"a0 cosh(n t) on {AMPLITUDE_COLUMN}"
 
 
-def fit_growth(t: np.ndarray, a: np.ndarray, k: float, upper: float = 3.0,
+def window_rule(upper: float = UPPER) -> str:
+    """The fit window and model in words (analysis.json, study reports)."""
+    return f"a from a0 to min({upper:g} a0, {KA_MAX:g}/k); model a0 cosh(n t)"
+
+
+def _no_fit(why: str, points: int, a0: float) -> dict:
+    return {"n": math.nan, "t_window": [math.nan, math.nan], "points": int(points),
+            "a0": float(a0), "why": why}
+
+
+def fit_growth(t: np.ndarray, a: np.ndarray, k: float, upper: float = UPPER,
                points: int | None = None) -> dict:
     """Least-squares growth rate n (1/s) of a(t) = A cosh(n t) on the linear window (or on
-    the first ``points`` rows, to fit a reference curve on a measured window)."""
+    the first ``points`` rows, to fit a reference curve on a measured window).
+
+    The one growth fit of the package (analyze, sweeps, studies).  It never raises on
+    data: where it cannot fit, ``n`` is NaN and ``why`` says why in one line."""
     t = np.asarray(t, dtype=float)
     a = np.asarray(a, dtype=float)
+    if a.size == 0:
+        return _no_fit("no diagnostics rows", 0, math.nan)
     a0 = a[0]
-    limit = min(upper * a0, 0.5 / k)
+    if not a0 > 0:
+        return _no_fit(f"the first amplitude a0 = {a0:g} m is not positive (no mode to "
+                       f"follow)", 0, a0)
+    limit = min(upper * a0, KA_MAX / k)
     # the window also stops at the first non-finite value (a run that blew up)
-    over = np.nonzero((a > limit) | ~np.isfinite(a) | ~np.isfinite(t))[0]
+    bad = ~np.isfinite(a) | ~np.isfinite(t)
+    over = np.nonzero((a > limit) | bad)[0]
     end = over[0] if len(over) else len(a)
     if points is not None:
         end = points
     tw, aw = t[:end], a[:end]
-    if len(tw) < FIT_MIN_POINTS or not a0 > 0 or not np.all(aw > 0):
-        return {"n": math.nan, "t_window": [math.nan, math.nan], "points": int(len(tw)),
-                "a0": float(a0)}
+    if len(tw) < FIT_MIN_POINTS:
+        stop = ("the run ends" if end >= len(a) else
+                f"a non-finite value at t = {t[end]:g} s" if bad[end] else
+                f"the amplitude passes min({upper:g} a0, {KA_MAX:g}/k) = {limit:.4g} m at "
+                f"t = {t[end]:g} s")
+        return _no_fit(f"{len(tw)} row(s) in the fit window before {stop}; the fit needs "
+                       f"{FIT_MIN_POINTS}", len(tw), a0)
+    if not np.all(aw > 0):
+        i = int(np.argmax(~(aw > 0)))
+        return _no_fit(f"amplitude {aw[i]:g} m at t = {tw[i]:g} s in the fit window: not "
+                       f"positive", len(tw), a0)
 
     def model(tt, log_a, n):
         # log cosh(x) = logaddexp(x, -x) - log 2, which cannot overflow for large trial n
         return log_a + np.logaddexp(n * tt, -n * tt) - math.log(2.0)
 
     guess_n = max(np.arccosh(max(aw[-1] / a0, 1.0 + 1e-9)) / max(tw[-1], 1e-12), 1e-6)
-    (log_a, n), _ = curve_fit(model, tw, np.log(aw), p0=(math.log(a0), guess_n))
+    try:
+        (log_a, n), _ = curve_fit(model, tw, np.log(aw), p0=(math.log(a0), guess_n))
+    except (RuntimeError, ValueError) as exc:    # no convergence, or a singular problem
+        hint = ("; the amplitude does not grow over the window (a stable or decaying mode)"
+                if aw[-1] <= a0 else "")
+        return _no_fit(f"the least-squares fit did not converge ({' '.join(str(exc).split())})"
+                       + hint, len(tw), a0)
     resid = np.log(aw) - model(tw, log_a, n)
     return {"n": float(abs(n)), "t_window": [float(tw[0]), float(tw[-1])],
             "points": int(len(tw)), "a0": float(a0), "rms_log_residual": float(np.std(resid))}
 
 
+def wavenumber(cfg) -> float:
+    """k = 2 pi mode / width (1/m) of the case's interface mode."""
+    return 2.0 * math.pi * cfg.case.interface.mode / cfg.case.width
+
+
+def fit_rows(cfg, rows: list[dict], upper: float = UPPER) -> dict:
+    """:func:`fit_growth` on a run's diagnostics rows (column ``mode_amplitude``)."""
+    if not rows:
+        return _no_fit("no diagnostics rows", 0, math.nan)
+    if AMPLITUDE_COLUMN not in rows[0]:
+        return _no_fit(f"the diagnostics have no {AMPLITUDE_COLUMN} column", 0, math.nan)
+    t = np.array([float(r["t"]) for r in rows])
+    a = np.array([float(r[AMPLITUDE_COLUMN]) for r in rows])
+    return fit_growth(t, a, wavenumber(cfg), upper)
+
+
 def theory_rates(cfg) -> dict:
-    d = cfg.derived()
-    return theory.growth_rate_for_case(cfg.case.width, d.gravity, d.rho_light,
-                                       cfg.case.density_ratio, d.mu_heavy, d.mu_light,
-                                       d.sigma, mode=cfg.case.interface.mode)
+    """The linear-theory growth rates of the case's mode (the one theory-rate function of
+    the package: analyze, sweeps, studies): {'k', 'viscous', 'inviscid'} in 1/s, from
+    :func:`theory.growth_rate_for_case` (two semi-infinite fluids).  A stable mode has
+    rate 0; where the theory does not apply, the rates are NaN and ``why`` says why."""
+    c, d = cfg.case, cfg.derived()
+    k = wavenumber(cfg)
+    if c.kind != "rti":
+        return {"k": k, "viscous": math.nan, "inviscid": math.nan,
+                "why": f"case.kind is {c.kind}: the linear theory is of a perturbed flat "
+                       f"interface with the heavy fluid on top (kind rti)"}
+    try:
+        return theory.growth_rate_for_case(c.width, d.gravity, d.rho_light, c.density_ratio,
+                                           d.mu_heavy, d.mu_light, d.sigma,
+                                           mode=c.interface.mode)
+    except (ValueError, RuntimeError) as exc:     # e.g. an inviscid fluid
+        return {"k": k, "viscous": math.nan, "inviscid": math.nan,
+                "why": f"linear theory: {' '.join(str(exc).split())}"}
 
 
 def wall_modes(cfg, weight_tol: float = 1e-4) -> list[tuple[float, complex]]:
@@ -120,56 +194,113 @@ def reference_curve(cfg, t: np.ndarray, a0: float) -> np.ndarray:
 
 def compare_with_initial_value(cfg, t: np.ndarray, a: np.ndarray, fit: dict, k: float) -> dict:
     """The same fit on the exact initial-value curve (same rows), the ratio of the two
-    rates, and the largest relative gap between the curves on the window."""
+    rates, and the largest relative gap between the curves on the window; NaN, and
+    ``error`` saying why, where there is nothing to compare."""
     none = {"n": math.nan, "ratio": math.nan, "max_curve_deviation": math.nan}
-    if not math.isfinite(fit["n"]) or cfg.derived().gravity <= 0 \
-            or theory_rates(cfg)["viscous"] <= 0:   # a stable mode: no rate to compare
-        return none
+    if not math.isfinite(fit["n"]):
+        return dict(none, error="no measured rate to compare")
+    if not theory_rates(cfg)["viscous"] > 0:
+        return dict(none, error="a stable mode in linear theory: no rate to compare")
     m = fit["points"]
     try:
         ref = reference_curve(cfg, t[:m], a[0])
-        ref_fit = fit_growth(t[:m], ref, k, points=m)
-    except (RuntimeError, ValueError) as exc:   # inversion or fit did not converge
-        return dict(none, error=str(exc))
+    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:   # not converged
+        return dict(none, error=" ".join(str(exc).split()))
+    ref_fit = fit_growth(t[:m], ref, k, points=m)
+    if not math.isfinite(ref_fit["n"]):
+        return dict(none, error=f"the exact curve: {ref_fit['why']}")
     return {"n": ref_fit["n"], "ratio": fit["n"] / ref_fit["n"],
             "max_curve_deviation": float(np.max(np.abs(a[:m] / ref - 1.0)))}
 
 
-def analyze(run_dir: Path, upper: float = 3.0, plot: bool = True) -> dict:
+def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = True) -> dict:
+    """Every growth number of one run, from its configuration and diagnostics rows: the
+    fit (:func:`fit_rows`), the theory (:func:`theory_rates`), their ratio, each in 1/s
+    and per unit t* (``*_star``), and (``initial_value``) the comparison with the exact
+    curve from rest (:func:`compare_with_initial_value`).  ``fit_why`` / ``theory_why`` /
+    ``initial_value_why``: why a number is NaN."""
+    fit = fit_rows(cfg, rows, upper)
+    th = theory_rates(cfg)
+    unit = cfg.derived().time_unit
+    n, visc = fit["n"], th["viscous"]
+    out = {"k": th["k"], "time_unit": unit, "window_rule": window_rule(upper),
+           "method": FIT_METHOD, "fit": fit,
+           "n": n, "viscous": visc, "inviscid": th["inviscid"],
+           "n_star": n * unit, "viscous_star": visc * unit,
+           "inviscid_star": th["inviscid"] * unit,
+           "ratio_to_viscous": n / visc if visc > 0 else math.nan,
+           "fit_why": fit.get("why", ""), "theory_why": th.get("why", "")}
+    if not visc > 0 and not out["theory_why"]:
+        out["theory_why"] = "a stable mode in linear theory (rate 0)"
+    if initial_value:
+        t = np.array([float(r["t"]) for r in rows]) if rows else np.zeros(0)
+        a = np.array([float(r.get(AMPLITUDE_COLUMN, math.nan)) for r in rows]) if rows \
+            else np.zeros(0)
+        iv = compare_with_initial_value(cfg, t, a, fit, th["k"])
+        out.update(initial_value_n=iv["n"], ratio_to_initial_value=iv["ratio"],
+                   max_curve_deviation=iv["max_curve_deviation"],
+                   # the cosh fit's start-up bias: the exact curve's fit over the normal mode
+                   initial_value_over_viscous=iv["n"] / visc if visc > 0 else math.nan,
+                   initial_value_why=iv.get("error", ""))
+    return out
+
+
+def json_ready(obj):
+    """``obj`` with every non-finite float as None and NumPy values as Python ones, for
+    strict JSON (``json.dumps(..., allow_nan=False)``: NaN is not JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_ready(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    return str(obj)       # (a Path)
+
+
+def write_json(path, obj) -> Path:
+    """``obj`` as strict JSON (NaN and infinities as null), atomically."""
+    return output.write_text(path, json.dumps(json_ready(obj), indent=2, allow_nan=False)
+                             + "\n")
+
+
+def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
+    """analysis.json (strict JSON: a number that could not be computed is null, and a
+    ``*_why`` key says why) and growth.png of a run folder."""
     run_dir = Path(run_dir)
     cfg = load_config(run_dir / "config.yaml")            # ConfigError if garbled
     # DataError (one line naming the file) if truncated, empty, header-only or a needed
     # column is missing; min_rows: see FIT_MIN_POINTS
     rows = output.read_csv(run_dir / "diagnostics.csv", required=DIAGNOSTICS_COLUMNS,
                            min_rows=FIT_MIN_POINTS)
-    t = np.array([r["t"] for r in rows])
-    a = np.array([r["mode_amplitude"] for r in rows])
-    k = 2 * math.pi * cfg.case.interface.mode / cfg.case.width
-    fit = fit_growth(t, a, k, upper)
-    th = theory_rates(cfg)
-    iv = compare_with_initial_value(cfg, t, a, fit, k)
-    unit = cfg.derived().time_unit
+    m = measure(cfg, rows, upper)
     result = {
-        "run": str(run_dir), "window_rule": f"a from a0 to min({upper:g} a0, 0.5/k); "
-                                           "model a0 cosh(n t)",
-        "measured_n": fit["n"], "theory_viscous_n": th["viscous"],
-        "theory_inviscid_n": th["inviscid"],
-        "ratio_to_viscous": fit["n"] / th["viscous"] if th["viscous"] > 0 else math.nan,
-        "measured_n_star": fit["n"] * unit, "theory_viscous_n_star": th["viscous"] * unit,
-        "initial_value_fit_n": iv["n"], "ratio_to_initial_value": iv["ratio"],
-        "max_curve_deviation": iv["max_curve_deviation"],
+        "run": str(run_dir), "window_rule": m["window_rule"],
+        "measured_n": m["n"], "theory_viscous_n": m["viscous"],
+        "theory_inviscid_n": m["inviscid"], "ratio_to_viscous": m["ratio_to_viscous"],
+        "measured_n_star": m["n_star"], "theory_viscous_n_star": m["viscous_star"],
+        "initial_value_fit_n": m["initial_value_n"],
+        "ratio_to_initial_value": m["ratio_to_initial_value"],
+        "max_curve_deviation": m["max_curve_deviation"],
         "initial_value_reference": ("exact linear initial-value solution from rest, no-slip "
                                     "top/bottom at the case's depths, "
                                     + ("periodic in x" if cfg.case.sides == "periodic" else
                                        "free-slip side walls (their eigenmodes; the no-slip "
                                        "walls' drag is left out)")),
-        "fit": fit,
+        "fit": m["fit"],
     }
-    if "error" in iv:   # e.g. a stable wall mode, which the inversion refuses
-        result["initial_value_error"] = iv["error"]
-    output.write_json(run_dir / "analysis.json", result)
+    for key in ("fit", "theory", "initial_value"):
+        if m[f"{key}_why"]:
+            result[f"{key}_error"] = m[f"{key}_why"]
+    write_json(run_dir / "analysis.json", result)
     if plot:
-        _plot(run_dir, rows, fit, th, unit, cfg)
+        th = {"viscous": m["viscous"], "inviscid": m["inviscid"]}
+        _plot(run_dir, rows, m["fit"], th, m["time_unit"], cfg)
     return result
 
 
@@ -212,10 +343,24 @@ def _plot(run_dir, rows, fit, th, unit, cfg):
         plt.close(fig)
 
 
+def _g(v, spec: str = ".4g") -> str:
+    return format(v, spec) if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
+
+
 def main_print(result: dict) -> str:
-    return (f"measured n = {result['measured_n']:.4g} 1/s (n* = {result['measured_n_star']:.4g}); "
-            f"theory (viscous) {result['theory_viscous_n']:.4g} 1/s; "
-            f"ratio {result['ratio_to_viscous']:.3f}; inviscid {result['theory_inviscid_n']:.4g} 1/s\n"
-            f"same fit on the exact initial-value curve: n = {result['initial_value_fit_n']:.4g} 1/s; "
-            f"ratio {result['ratio_to_initial_value']:.3f}; largest gap between the curves "
-            f"{100 * result['max_curve_deviation']:.1f} %")
+    """What ``rti-taichi analyze`` prints: two lines, or one saying why there is no rate."""
+    theory_line = (f"theory (viscous) {_g(result['theory_viscous_n'])} 1/s, inviscid "
+                   f"{_g(result['theory_inviscid_n'])} 1/s"
+                   + (f" ({result['theory_error']})" if result.get("theory_error") else ""))
+    if not math.isfinite(result["measured_n"]):
+        return f"no growth rate fitted: {result.get('fit_error', 'unknown')}; {theory_line}"
+    first = (f"measured n = {_g(result['measured_n'])} 1/s (n* = "
+             f"{_g(result['measured_n_star'])}); {theory_line}; ratio "
+             f"{_g(result['ratio_to_viscous'], '.3f')}")
+    if not math.isfinite(result["ratio_to_initial_value"]):
+        return (first + "\nno comparison with the exact initial-value curve: "
+                + result.get("initial_value_error", "unknown"))
+    return (first + f"\nsame fit on the exact initial-value curve: n = "
+            f"{_g(result['initial_value_fit_n'])} 1/s; ratio "
+            f"{_g(result['ratio_to_initial_value'], '.3f')}; largest gap between the curves "
+            f"{_g(100 * result['max_curve_deviation'], '.1f')} %")

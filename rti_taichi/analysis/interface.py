@@ -9,7 +9,7 @@ Method (host side, NumPy + SciPy, vectorised; nothing here touches the solver):
 2. **Grid.**  Nodes ``(i dg, j dg)``, ``i = 0..2 nx``, ``dg = dx/2`` (the box's edges
    included), so the field is sampled at twice the particle resolution.
 3. **Shepard interpolation** of the colour (0 light, 1 heavy) with the quintic spline of
-   :mod:`rti_taichi.sph.kernel` (eq. 8 of the seed paper, support 3h):
+   :mod:`rti_taichi.sph.twins` (eq. 8 of the seed paper, support 3h):
    ``C(g) = sum_j C_j W(|g - r_j|, h) / sum_j W(|g - r_j|, h)`` -- eq. (12) of the paper
    evaluated at grid nodes instead of particles.  Neighbours: ``scipy.spatial.cKDTree``
    (``sparse_distance_matrix`` between a block of nodes and the particles, block by block
@@ -44,24 +44,12 @@ _BLOCK_NODES = 20000        # grid nodes per cKDTree block (about 30 pairs each)
 
 # ------------------------------------------------------------------------ the field
 def _with_images(x, y, c, width, height, reach, periodic):
-    """Particles plus their wall mirrors (or periodic images in x) within ``reach``."""
-    idx = np.arange(x.size)
-    xs = [(idx, x)]
-    lo, hi = x < reach, x > width - reach
-    if periodic:
-        xs += [(idx[lo], x[lo] + width), (idx[hi], x[hi] - width)]
-    else:
-        xs += [(idx[lo], -x[lo]), (idx[hi], 2.0 * width - x[hi])]
-    lo, hi = y < reach, y > height - reach
-    ys = [(idx, y), (idx[lo], -y[lo]), (idx[hi], 2.0 * height - y[hi])]
-    px, py, pc = [], [], []
-    for ix, xx in xs:
-        for iy, yy in ys:
-            common, ia, ib = np.intersect1d(ix, iy, assume_unique=True, return_indices=True)
-            px.append(xx[ia])
-            py.append(yy[ib])
-            pc.append(c[common])
-    return np.concatenate(px), np.concatenate(py), np.concatenate(pc)
+    """Particles plus their wall mirrors (or periodic images in x) within ``reach``
+    (:func:`rti_taichi.sph.twins.wall_images`, the solver's ghosts; colour kept)."""
+    from ..sph.twins import wall_images
+
+    src, px, py, _ = wall_images(x, y, width, height, reach, periodic)
+    return px, py, c[src]
 
 
 def grid_axes(width: float, height: float, dx: float, refine: int = 2):
@@ -77,8 +65,8 @@ def smoothed_colour_grid(x, y, phase, width: float, height: float, dx: float, h:
     """(gx, gy, C): grid axes and the Shepard-smoothed colour, ``C.shape == (len(gy), len(gx))``."""
     from scipy.spatial import cKDTree
 
-    from ..sph.kernel import SUPPORT, w_numpy  # (kernel.py imports Taichi: not at module level,
-    #                                       so the command line starts without it)
+    from ..sph.twins import SUPPORT, w_numpy
+
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
     c = np.asarray(phase, np.float64)

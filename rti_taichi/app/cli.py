@@ -1,4 +1,4 @@
-"""Command line: ``rti-taichi run | analyze | render | figure | study | sweep | demo``.
+"""Command line: ``rti-taichi run | cases | analyze | render | figure | study | sweep | demo``.
 
 Every command ends in one line on an error, never a traceback (a traceback means a bug):
 
@@ -10,10 +10,12 @@ Every command ends in one line on an error, never a traceback (a traceback means
 from __future__ import annotations
 
 import argparse
+import difflib
 import sys
 from pathlib import Path
 
-from ..config import ConfigError, load_config, parse_override, validate
+from .. import __version__
+from ..config import ConfigError, load_config, packaged, parse_override, validate
 
 
 EXIT_USAGE, EXIT_ENVIRONMENT = 2, 1
@@ -33,13 +35,40 @@ def _os_message(exc: OSError) -> str:
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse's own errors are user errors too: exit 2
-        self.exit(2, f"rti-taichi: error: {message}\n")
+    """argparse's own errors are user errors too: the usage line of the (sub)command
+    they concern, then the error in one line; exit 2."""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        self.exit(2, f"rti-taichi: error: {' '.join(str(message).split())}\n")
+
+
+class _MainParser(_Parser):
+    def parse_args(self, args=None, namespace=None):
+        # an unknown option after a command is the command's error (argparse would show
+        # the usage of the top level, which does not list the command's options)
+        ns, extra = self.parse_known_args(args, namespace)
+        if extra:
+            _chosen(self, ns).error(f"unrecognized arguments: {' '.join(extra)}")
+        return ns
+
+
+def _chosen(parser: argparse.ArgumentParser, ns) -> argparse.ArgumentParser:
+    """The innermost (sub)command parser that ``ns`` was parsed with
+    (``rti-taichi study he1999``: the parser of he1999)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            sub = action.choices.get(getattr(ns, action.dest, None))
+            if sub is not None:
+                return _chosen(sub, ns)
+    return parser
 
 
 def _add_run(sub):
     p = sub.add_parser("run", help="run a case (default: the benchmark of the seed paper)")
-    p.add_argument("config", nargs="?", help="YAML case file (default: embedded benchmark)")
+    p.add_argument("config", nargs="?", metavar="CASE",
+                   help="a YAML case file, or the name of a packaged case (rti-taichi cases "
+                        "lists them); default: the benchmark, from the built-in defaults")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key (dotted path, YAML value); repeatable")
     p.add_argument("--output", "-o", help="run folder (overrides output.dir)")
@@ -53,7 +82,8 @@ def _add_run(sub):
 
 def cmd_run(args) -> int:
     from ..io.runfolder import resolve
-    from .runner import Run, default_run_dir, dry_run_report, prepare_folder
+    from .dryrun import dry_run_report
+    from .runner import Run, default_run_dir, prepare_folder
     from ..sph.runtime import threads_from_env
 
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
@@ -76,7 +106,7 @@ def cmd_run(args) -> int:
                                        "new run instead")
         cfg = load_config(cfg_path, args.overrides)
     else:
-        cfg = load_config(args.config, args.overrides)
+        cfg = load_config(case_file(args.config), args.overrides)
         if args.output:
             cfg.output.dir = args.output
         run_dir = default_run_dir(cfg)
@@ -101,6 +131,41 @@ def cmd_run(args) -> int:
         except OSError as exc:
             return _fail(f"{_os_message(exc)}; the run stopped, its last checkpoint is "
                          f"kept: continue with --resume {run_dir}", EXIT_ENVIRONMENT)
+
+
+def case_file(arg: str | None) -> str | Path | None:
+    """The case file that ``rti-taichi run ARG`` means: ARG itself if it is a file, else
+    the packaged case of that name (``benchmark``, ``rti_benchmark.yaml``); neither is a
+    ConfigError naming both, with the nearest case name."""
+    if arg is None or Path(arg).expanduser().is_file():
+        return arg
+    try:
+        return packaged.path(arg)
+    except KeyError:
+        pass
+    shown = arg if arg.isprintable() and len(arg) <= 80 else repr(arg[:60]) + "..."
+    key = Path(arg).name
+    key = key[: -len(".yaml")] if key.endswith(".yaml") else key
+    key = key[len("rti_"):] if key.startswith("rti_") else key
+    near = difflib.get_close_matches(key, packaged.names(), n=1)
+    hint = (f"did you mean {near[0]!r}? rti-taichi cases lists them" if near
+            else f"packaged cases: {', '.join(packaged.names())}")
+    raise ConfigError("", f"config file not found: {shown}, and no packaged case has "
+                          f"that name ({hint})")
+
+
+def _add_cases(sub):
+    sub.add_parser("cases", help="list the packaged cases (run one: rti-taichi run NAME)",
+                   description="The case files shipped with the package, one a line: "
+                               "the name (for rti-taichi run NAME) and what it is.")
+
+
+def cmd_cases(args) -> int:
+    names = packaged.names()
+    width = max(map(len, names), default=0)
+    for name in names:
+        print(f"{name:<{width}}  {packaged.description(name)}")
+    return 0
 
 
 def _add_render(sub):
@@ -204,9 +269,11 @@ def cmd_analyze(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rti-taichi", description=__doc__.splitlines()[0])
+    parser = _MainParser(prog="rti-taichi", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"rti-taichi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_run(sub)
+    _add_cases(sub)
     _add_analyze(sub)
     _add_sweep(sub)
     _add_render(sub)
@@ -222,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     from ..io.runfolder import RunFolderError
 
     args = build_parser().parse_args(argv)
-    handler = {"run": cmd_run, "analyze": cmd_analyze, "sweep": cmd_sweep,
+    handler = {"run": cmd_run, "cases": cmd_cases, "analyze": cmd_analyze, "sweep": cmd_sweep,
                "render": cmd_render, "figure": cmd_figure,
                "demo": cmd_demo, "study": cmd_study}[args.command]
     try:

@@ -47,7 +47,9 @@ from ..io import output
 from ..config import BOUNDS
 from ..io.output import DataError
 
-FIELDS = ("pressure", "speed", "vorticity")
+from ..config import CHOICES  # noqa: E402
+
+FIELDS = CHOICES["output.right_field"]   # (the one option list: config/schema.py)
 
 # Image height bounds (px) of a re-render or a figure panel: the run's own
 # output.frame_height range (64: the caption; 4320: 8K).  Checked before anything is
@@ -169,79 +171,11 @@ def vorticity_estimate(x, y, vx, vy, width: float, height: float, h: float,
     ``L_i = (sum_j (x_j - x_i) (x) grad W_ij / psi_j)^-T`` (identity where that moment
     matrix is near singular), ``psi_i = sum_j W_ij``.  Walls: mirror images of the
     particles within 3h, with reversed velocity (no slip); periodic sides: shifted copies.
+    One formula with the solver's: :func:`rti_taichi.sph.twins.velocity_gradient_noslip`.
     """
-    from scipy.spatial import cKDTree
+    from ..sph.twins import velocity_gradient_noslip
 
-    from ..sph.kernel import dwdr_numpy, w_numpy
-
-    x = np.asarray(x, np.float64)
-    y = np.asarray(y, np.float64)
-    vx = np.asarray(vx, np.float64)
-    vy = np.asarray(vy, np.float64)
-    n = x.size
-    if n == 0:
-        return np.zeros(0)
-    reach = 3.0 * h
-    idx = np.arange(n)
-    # images in x and y: (index mask, new coordinate, reflected?)
-    xim = [(idx, x, False)]
-    if periodic:
-        xim += [(idx[x < reach], x[x < reach] + width, False),
-                (idx[x > width - reach], x[x > width - reach] - width, False)]
-    else:
-        xim += [(idx[x < reach], -x[x < reach], True),
-                (idx[x > width - reach], 2 * width - x[x > width - reach], True)]
-    yim = [(idx, y, False), (idx[y < reach], -y[y < reach], True),
-           (idx[y > height - reach], 2 * height - y[y > height - reach], True)]
-    gx, gy, gsrc, gsign = [], [], [], []
-    for a, (ix, xx, rx) in enumerate(xim):
-        for b, (iy, yy, ry) in enumerate(yim):
-            if a == 0 and b == 0:
-                continue
-            common, ia, ib = np.intersect1d(ix, iy, assume_unique=True, return_indices=True)
-            if common.size == 0:
-                continue
-            gx.append(xx[ia])
-            gy.append(yy[ib])
-            gsrc.append(common)
-            gsign.append(np.full(common.size, -1.0 if (rx or ry) else 1.0))
-    src = np.concatenate([idx] + gsrc)
-    sign = np.concatenate([np.ones(n)] + gsign)
-    px = np.concatenate([x] + gx)
-    py = np.concatenate([y] + gy)
-    pvx, pvy = sign * vx[src], sign * vy[src]
-
-    tree_all = cKDTree(np.stack([px, py], axis=1))
-    tree_f = cKDTree(np.stack([x, y], axis=1))
-    pairs = tree_f.sparse_distance_matrix(tree_all, reach, output_type="ndarray")
-    i, j, r = pairs["i"], pairs["j"], pairs["v"]
-    keep = j != i                      # the self pair, when listed (W(0) is added below)
-    i, j, r = i[keep], j[keep], r[keep]
-    psi = np.bincount(i, weights=w_numpy(r, h), minlength=n) + float(w_numpy(0.0, h))
-    psi_j = psi[src[j]]                 # ghosts carry their source's number density
-    with np.errstate(invalid="ignore", divide="ignore"):
-        f = np.where(r > 1e-12 * h, dwdr_numpy(r, h) / np.where(r > 0, r, 1.0), 0.0)
-    dxij = x[i] - px[j]
-    dyij = y[i] - py[j]
-    gwx = f * dxij / psi_j              # grad_i W_ij / psi_j
-    gwy = f * dyij / psi_j
-
-    def acc(w):
-        return np.bincount(i, weights=w, minlength=n)
-
-    dvx = pvx[j] - vx[i]
-    dvy = pvy[j] - vy[i]
-    G = np.empty((n, 2, 2))
-    G[:, 0, 0], G[:, 0, 1] = acc(dvx * gwx), acc(dvx * gwy)
-    G[:, 1, 0], G[:, 1, 1] = acc(dvy * gwx), acc(dvy * gwy)
-    M = np.empty((n, 2, 2))
-    M[:, 0, 0], M[:, 0, 1] = acc(-dxij * gwx), acc(-dxij * gwy)
-    M[:, 1, 0], M[:, 1, 1] = acc(-dyij * gwx), acc(-dyij * gwy)
-    det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
-    ok = np.abs(det) > 0.05
-    corr = np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
-    corr[ok] = np.linalg.inv(np.transpose(M[ok], (0, 2, 1)))
-    g = G @ np.transpose(corr, (0, 2, 1))
+    g = velocity_gradient_noslip(x, y, vx, vy, width, height, h, periodic)
     return g[:, 1, 0] - g[:, 0, 1]
 
 
@@ -320,6 +254,8 @@ def remove_stale_frames(frames_dir: Path, n: int) -> list[Path]:
 def rerender_run(run_dir, field: str | None = None, image_height: int | None = None,
                  value_range: Sequence[float] | None = None, per_frame: bool = False,
                  fps: float = 20.0, out=None, log=print) -> dict:
+    # (~90 lines: the checks, the read of every frame before anything is written, and the
+    # ordered writes that keep an earlier re-render intact on failure belong together)
     """Re-render all frames of a finished run; returns a summary dict.
 
     Colour range: ``value_range`` if given, else each frame's own with ``per_frame``,

@@ -28,7 +28,6 @@ import json
 import math
 import re
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -40,6 +39,7 @@ from ..config import Config
 from ..isph.diagnostics import COLUMNS, row
 from ..io.runfolder import RunFolderError, lock_folder, prepare_folder  # noqa: F401 (re-exported)
 from ..io.writer import BackgroundWriter
+from .progress import Progress
 
 EXIT_OK, EXIT_USAGE, EXIT_DIVERGED = 0, 2, 3
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -54,49 +54,6 @@ def default_run_dir(cfg: Config) -> Path:
 def newest_checkpoint_name(run_dir: Path) -> str | None:
     found = checkpoint.listing(Path(run_dir) / "checkpoints")
     return found[-1][1].name if found else None
-
-
-class Progress:
-    """One self-rewriting line on a terminal, a line every 10 % otherwise."""
-
-    def __init__(self, t_end: float, enabled: bool):
-        self.t_end = t_end
-        self.enabled = enabled
-        self.tty = sys.stderr.isatty()
-        self.start = time.perf_counter()
-        self.t_start = None
-        self.last_print = 0.0
-        self.last_decile = -1
-
-    def update(self, t_star: float, dt_star: float, limit: str, iters: int, force=False):
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if self.t_start is None:
-            self.t_start = t_star
-            self.start = now
-        frac = min(t_star / self.t_end, 1.0)
-        done = t_star - self.t_start
-        eta = (now - self.start) * (self.t_end - t_star) / done if done > 0 else float("nan")
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        eta_s = "--:--" if math.isnan(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
-        line = (f"t* {t_star:6.3f}/{self.t_end:g} [{bar}] {100 * frac:5.1f}%  "
-                f"dt* {dt_star:.2e} ({limit})  PPE it {iters:3d}  ETA {eta_s}")
-        if self.tty:
-            if force or now - self.last_print > 0.25:
-                sys.stderr.write("\r" + line)
-                sys.stderr.flush()
-                self.last_print = now
-        else:
-            decile = int(10 * frac)
-            if decile > self.last_decile or force:
-                sys.stderr.write(line + "\n")
-                sys.stderr.flush()
-                self.last_decile = decile
-
-    def close(self):
-        if self.enabled and self.tty:
-            sys.stderr.write("\n")
 
 
 def _grid(every: float, t_end: float) -> list[float]:
@@ -324,6 +281,10 @@ class Run:
                 self.video_writer.abort()
 
     def _execute(self, t_wall0: float) -> int:
+        # Long (~150 lines) on purpose: the order of its steps -- resume checks before
+        # anything is written, the first outputs, then each step's outputs, checkpoint
+        # and signal check -- is the crash and bit-identity guarantee of the README, and
+        # it reads best as one sequence; the pieces that stand alone are methods above.
         from ..sph.neighbours import NeighbourOverflow
         from ..sph.runtime import init_taichi
         from ..isph.solver import Diverged, Simulation
@@ -446,6 +407,7 @@ class Run:
         except Exception as exc:
             # a bug, not a user error (or an output error): record it in summary.json,
             # then the traceback
+            status = "failed"  # (for the progress line; the traceback follows)
             out_error = self._drain_quietly()
             try:  # inline: the writer may be the thing that failed
                 self._write_diagnostics(inline=True)
@@ -456,7 +418,9 @@ class Run:
                           time.perf_counter() - t_loop0)
             raise
         finally:
-            progress.close()
+            # the last state whatever the redraw throttle skipped (100 % when completed),
+            # and how the run ended if it did not complete
+            progress.close(status)
         self._video()
         wall = time.perf_counter() - t_loop0
         summary = self._summary(sim, status, reason, wall)
@@ -501,50 +465,3 @@ def right_values(field: str, arrays: dict, sim) -> np.ndarray:
     fill_ghost_velocity_noslip(sim.st, sim.st.v)
     vorticity_field(sim.st, sim.st.div, sim.h)  # geometry is fresh (see _diagnostics)
     return sim.by_id(sim.st.div.to_numpy()[: sim.st.n_fluid])
-
-
-def dry_run_report(cfg: Config) -> str:
-    """Derived quantities, the first time step and its limit, a memory estimate."""
-    from ..config import resource_estimate
-    d = cfg.derived()
-    s = cfg.solver
-    lim = {"viscous": s.viscous_coeff * d.h ** 2 / max(d.mu_heavy / d.rho_heavy,
-                                                      d.mu_light / d.rho_light)}
-    if d.gravity > 0:
-        lim["force"] = s.force_coeff * math.sqrt(d.h / d.gravity)
-    if d.sigma > 0:
-        lim["capillary"] = s.capillary_coeff * math.sqrt(
-            0.5 * (d.rho_light + d.rho_heavy) * d.h ** 3 / (2 * math.pi * d.sigma))
-    if s.dt_max is not None:
-        lim["dt_max"] = s.dt_max * d.time_unit
-    name = min(lim, key=lim.get)
-    dt = lim[name]
-    if s.dt_fixed is not None:
-        name, dt = "fixed", s.dt_fixed * d.time_unit
-    # as Simulation.choose_dt: equal sub-steps that land on the first output time
-    o = cfg.output
-    first_stop = min([o.every, o.checkpoint_every, cfg.time.t_end]
-                     + [t for t in cfg.snapshot_times() if t > EPS]) * d.time_unit
-    n_sub = max(1, math.ceil(first_stop / dt - 1e-9))
-    dt_first = first_stop / n_sub
-    landing = (f"; {n_sub} equal step{'s' if n_sub > 1 else ''} to the first output at "
-               f"t* = {first_stop / d.time_unit:g}" if dt_first < dt * (1 - 1e-12) else "")
-    est = resource_estimate(cfg)
-    fh, fw = est["frame_shape"]
-    lines = [
-        f"particles      {d.n_particles} ({d.nx} x {d.ny}), dx = {d.dx:.5g} m, h = {d.h:.5g} m",
-        f"densities      rho_light = {d.rho_light:g}, rho_heavy = {d.rho_heavy:g} kg/m^3",
-        f"masses         light {d.rho_light * d.dx ** 2:.5g}, heavy {d.rho_heavy * d.dx ** 2:.5g} kg/m",
-        f"viscosities    mu_light = {d.mu_light:.5g}, mu_heavy = {d.mu_heavy:.5g} Pa s",
-        f"tension        sigma = {d.sigma:.5g} N/m",
-        f"time unit      {d.time_unit:.5g} s per t*",
-        f"first dt       {dt_first:.4g} s = {dt_first / d.time_unit:.4g} t* (limited by "
-        f"{name}{landing})",
-        f"memory         about {est['memory_bytes'] / 1e6:.0f} MB of particle data and "
-        f"frame buffers ({est['neighbour_slots']} neighbour slots per particle; + about "
-        f"0.2 GB for the Taichi runtime)",
-        f"outputs        {est['diagnostics_rows']} diagnostics rows, {est['frames']} frames "
-        f"({fw} x {fh} px), {est['snapshots']} snapshots, {est['checkpoints']} "
-        f"checkpoints; about {est['disk_bytes'] / 1e6:.0f} MB on disk",
-    ]
-    return "\n".join(lines)

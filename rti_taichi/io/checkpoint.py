@@ -26,11 +26,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 
+from ..config import flatten
 from . import output
 from .output import DataError
 
@@ -48,30 +50,27 @@ RESUME_MUTABLE = ("time.", "output.", "solver.cfl", "solver.viscous_coeff",
                   "solver.dt_fixed", "solver.ppe_tol", "solver.ppe_maxiter",
                   "solver.amg_rebuild_every", "solver.amg_rebuild_iters",
                   "solver.max_speed_factor", "solver.ppe_fail_limit", "solver.stop_at_wall")
+# output keys that may not change all the same: the video of the run goes on with frames
+# of the first session's size and field
+RESUME_FIXED_OUTPUT = ("output.frame_height", "output.right_field", "output.video")
 
 
 class CheckpointError(DataError):
     """No usable checkpoint, a pickle, or a configuration that does not match."""
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def is_mutable(key: str) -> bool:
     """May ``key`` (dotted) change when a run is resumed?"""
+    if key in RESUME_FIXED_OUTPUT:
+        return False
     return any(key == m or (m.endswith(".") and key.startswith(m)) for m in RESUME_MUTABLE)
 
 
 def identity(config: dict) -> dict:
     """The dotted identity keys of a configuration mapping and their values."""
-    return {k: v for k, v in sorted(_flatten(config).items()) if not is_mutable(k)}
+    return {k: v for k, v in sorted(flatten(config).items()) if not is_mutable(k)}
 
 
 def identity_hash(config: dict) -> str:
@@ -161,21 +160,24 @@ def _need(cond: bool, path: Path, what: str) -> None:
         raise DataError(f"{path}: damaged checkpoint ({what})")
 
 
-def load(json_path: Path) -> dict:
-    """One checkpoint, checked (DataError naming the file and what is wrong)."""
+def load(json_path: Path, columns: list[str] | None = None) -> dict:
+    """One checkpoint, checked (DataError naming the file and what is wrong); with
+    ``columns``, every diagnostics row must have exactly those keys."""
     json_path = Path(json_path)
     try:
         meta = json.loads(output.read_text(json_path, "checkpoint"))
-    except ValueError as exc:
+    except (ValueError, RecursionError) as exc:
         if isinstance(exc, DataError):
             raise
-        raise DataError(f"{json_path}: damaged checkpoint (not JSON: {exc})") from None
+        raise DataError(f"{json_path}: damaged checkpoint (not JSON: "
+                        f"{str(exc)[:80]})") from None
     _need(isinstance(meta, dict) and meta.get("format") == FORMAT, json_path, "not a checkpoint")
     _need(meta.get("version") == VERSION, json_path, f"format version {meta.get('version')!r:.20}")
     _need(meta.get("json_sha256") == _content_hash(meta), json_path, "checksum mismatch")
     try:
-        npz = json_path.with_name(str(meta["npz"]))
-        _need(npz.parent == json_path.parent and npz.suffix == ".npz", json_path, "npz name")
+        name = str(meta["npz"])
+        _need(name == json_path.with_suffix(".npz").name, json_path, "npz name")
+        npz = json_path.with_name(name)
         try:
             digest = hashlib.sha256(npz.read_bytes()).hexdigest()
         except OSError:
@@ -189,6 +191,8 @@ def load(json_path: Path) -> dict:
         _need(x.dtype.kind == "f" and v.dtype.kind == "f" and p.dtype.kind == "f"
               and ids.dtype.kind in "iu", npz, "array types")
         _need(np.array_equal(np.sort(ids), np.arange(n)), npz, "particle ids")
+        _need(bool(np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(p).all()),
+              npz, "non-finite values")
         ppe = dict(meta["ppe"])
         matrix = None
         if ppe.pop("shape") is not None:
@@ -205,14 +209,21 @@ def load(json_path: Path) -> dict:
         rows = meta["rows"]
         _need(isinstance(rows, list) and all(isinstance(r, dict) for r in rows), json_path,
               "rows")
+        if columns is not None:
+            _need(all(list(r) == list(columns) for r in rows), json_path, "row columns")
         state = {"x": x, "v": v, "p": p, "ids": ids, "t": float(meta["t"]),
                  "step": int(meta["step"]), "max_speed": float(meta["max_speed"]),
                  "max_acc": float(meta["max_acc"]),
                  "ppe_failures": int(meta["ppe_failures"]), "ppe": ppe, "rows": rows,
                  "frame_index": int(meta["frame_index"]), "config": meta["config"],
                  "config_sha256": str(meta["config_sha256"])}
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise DataError(f"{json_path}: damaged checkpoint (missing or wrong {exc})") from None
+    except (KeyError, TypeError, AttributeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, DataError):
+            raise
+        raise DataError(f"{json_path}: damaged checkpoint (missing or wrong "
+                        f"{str(exc)[:80]})") from None
+    _need(state["frame_index"] >= 0 and state["step"] >= 0 and np.isfinite(state["t"]),
+          json_path, "negative or non-finite counters")
     _need(_NAME.fullmatch(json_path.name) and int(json_path.name[5:13]) == state["step"],
           json_path, "step differs from its name")
     _need(isinstance(state["config"], dict)
@@ -221,27 +232,49 @@ def load(json_path: Path) -> dict:
     return state
 
 
-def latest(run_dir: Path, warn=None) -> tuple[Path, dict] | None:
+def latest(run_dir: Path, warn=None, columns: list[str] | None = None
+           ) -> tuple[Path, dict] | None:
     """The newest checkpoint that loads and checks, as (JSON path, state); damaged newer
-    ones are reported through ``warn`` and passed over.  None if there is none at all;
-    CheckpointError if there are some but none is usable, or a pickle is present."""
+    ones are reported through ``warn``, passed over and set aside (renamed
+    ``ckpt_<step>.damaged.json``/``.npz``: not deleted -- someone may want to look --
+    and out of the way of the rewrite when the resumed run reaches their step).  None if
+    there is none at all; CheckpointError if there are some but none is usable, or a
+    pickle is present."""
     run_dir = Path(run_dir)
     refuse_pickles(run_dir)
     found = listing(run_dir / "checkpoints")
-    problems = []
+    problems, damaged = [], []
     for _, path in reversed(found):
         try:
-            state = load(path)
+            state = load(path, columns)
         except DataError as exc:
             problems.append(str(exc))
-            if warn:
-                warn(f"{exc}; trying the previous checkpoint")
+            damaged.append(path)
             continue
+        for bad in damaged:
+            aside = _set_aside(bad)
+            if warn:
+                warn(f"{problems[damaged.index(bad)]}; set aside as {aside}, resuming from "
+                     f"{path.name}")
         return path, state
     if problems:
         raise CheckpointError(f"no usable checkpoint in {run_dir / 'checkpoints'} "
                               f"({'; '.join(problems[:2])})")
     return None
+
+
+def _set_aside(json_path: Path) -> str:
+    """Rename a damaged checkpoint's two files to ``<stem>.damaged[-k].<suffix>``."""
+    k, tag = 1, "damaged"
+    while any(json_path.with_name(f"{json_path.stem}.{tag}{s}").exists()
+              for s in (".json", ".npz")):
+        k += 1
+        tag = f"damaged-{k}"
+    for suffix in (".json", ".npz"):
+        src = json_path.with_suffix(suffix)
+        if os.path.lexists(src):
+            os.rename(src, json_path.with_name(f"{json_path.stem}.{tag}{suffix}"))
+    return f"{json_path.stem}.{tag}.json/.npz"
 
 
 def check_config(json_path: Path, state: dict, config: dict) -> None:

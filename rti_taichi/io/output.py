@@ -25,6 +25,7 @@ import io
 import json
 import math
 import os
+import stat
 import tempfile
 import threading
 import zipfile
@@ -42,6 +43,9 @@ OWN_FILES = (MARKER, MANIFEST, LOCK_NAME)
 # how far above a written file its run folder may be: RUN/frames/frame_00000.png is
 # one level down; two leaves room for e.g. RUN/rerender/frames/
 OWNER_DEPTH = 3
+# the largest text or table this program reads back (a diagnostics table of the longest
+# allowed run is ~60 MB); a file beyond it -- a sparse file, a FIFO -- is refused unread
+MAX_READ_BYTES = 256 << 20
 
 
 class DataError(ValueError):
@@ -75,6 +79,22 @@ def owning_run_folder(path) -> Path | None:
     return None
 
 
+def _open_no_follow(path: Path, flags: int) -> int:
+    """An fd of ``path`` that is a regular file (created if O_CREAT), never through a
+    symlink: a shared run folder may hold a link to a user's file under one of our
+    names."""
+    fd = os.open(path, flags | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), _MODE)
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise DataError(f"{path}: not a regular file")
+    return fd
+
+
+# the manifests this process has read or written: root -> (size read up to, entries);
+# re-read when the file's size is not what this process left it at
+_manifests: dict[str, tuple[int, dict]] = {}
+
+
 def record(path, st: os.stat_result | None = None) -> None:
     """Note in the owning run folder's manifest that this program wrote ``path`` with
     the size and mtime of ``st`` (default: the file as it is now)."""
@@ -85,26 +105,75 @@ def record(path, st: os.stat_result | None = None) -> None:
     st = st or os.stat(path)
     rel = os.path.relpath(os.path.abspath(path), os.path.abspath(root))
     line = json.dumps({"path": rel, "size": st.st_size, "mtime_ns": st.st_mtime_ns}) + "\n"
-    with _manifest_lock, open(root / MANIFEST, "a") as f:
-        f.write(line)
+    with _manifest_lock:
+        entries = read_manifest(root)
+        fd = _open_no_follow(Path(root) / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        try:
+            os.write(fd, line.encode())
+            size = os.fstat(fd).st_size
+        finally:
+            os.close(fd)
+        entries.setdefault(rel, set()).add((st.st_size, st.st_mtime_ns))
+        _manifests[os.path.abspath(root)] = (size, entries)
 
 
 def read_manifest(root) -> dict[str, set[tuple[int, int]]]:
     """Relative path -> every (size, mtime_ns) this program gave it.  Lines that do not
     parse (a write cut short by a kill) are skipped: their file then counts as not
     ours, which is the safe side."""
-    out: dict[str, set[tuple[int, int]]] = {}
+    key = os.path.abspath(root)
+    path = Path(root) / MANIFEST
     try:
-        text = (Path(root) / MANIFEST).read_text(encoding="utf-8", errors="replace")
+        st = os.lstat(path)
     except FileNotFoundError:
+        _manifests.pop(key, None)
+        return {}
+    if not stat.S_ISREG(st.st_mode):
+        return {}   # a symlink or a FIFO under our name: nothing is ours
+    cached = _manifests.get(key)
+    if cached and cached[0] == st.st_size:
+        return cached[1]
+    out: dict[str, set[tuple[int, int]]] = {}
+    if st.st_size > MAX_READ_BYTES:
         return out
+    fd = _open_no_follow(path, os.O_RDONLY)
+    with os.fdopen(fd, "rb") as f:
+        text = f.read().decode("utf-8", errors="replace")
     for line in text.splitlines():
         try:
             e = json.loads(line)
             out.setdefault(str(e["path"]), set()).add((int(e["size"]), int(e["mtime_ns"])))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, RecursionError, OverflowError):
             continue
+    _manifests[key] = (st.st_size, out)
     return out
+
+
+def inside_own_folder(path) -> None:
+    """Refuse (DataError) to write ``path`` through a symlink inside its run folder (a
+    ``frames`` link to a user's folder would make our writes land there)."""
+    root = owning_run_folder(path)
+    if root is None:
+        return
+    parent, real_root = os.path.realpath(Path(path).parent), os.path.realpath(root)
+    if os.path.commonpath([parent, real_root]) != real_root or os.path.islink(path):
+        raise DataError(f"{path}: a symlink inside the run folder {root} leads elsewhere; "
+                        f"rti-taichi does not write through links")
+
+
+def refuse_foreign(path) -> None:
+    """Refuse (DataError) to replace an existing file that this program did not write:
+    replacing a file is deleting it."""
+    if os.path.lexists(path) and not is_own(path):
+        raise DataError(f"{path} exists and was not written by rti-taichi (or changed "
+                        f"since); it is not replaced: move it away or choose another name")
+
+
+def adopt(path) -> None:
+    """Take ``path`` as this program's file as it is now (for a file it reads as its own
+    input and rewrites with the same content, e.g. a resumed run's config.yaml)."""
+    if os.path.isfile(path) and not os.path.islink(path):
+        record(path)
 
 
 # ---------------------------------------------------------------------- writing
@@ -117,16 +186,28 @@ def tmp_path(path) -> Path:
     return Path(tmp)
 
 
-def commit(tmp, path) -> Path:
-    """Record ``tmp`` (complete, flushed) under the name ``path``, then rename it there."""
+def commit(tmp, path, replace_foreign: bool = False) -> Path:
+    """Record ``tmp`` (complete, flushed) under the name ``path``, then rename it there.
+    An existing ``path`` that this program did not write is not replaced (DataError),
+    unless ``replace_foreign`` (a user's explicit --overwrite of a named output)."""
+    inside_own_folder(path)
+    if not replace_foreign:
+        try:
+            refuse_foreign(path)
+        except DataError:
+            os.unlink(tmp)
+            raise
     os.chmod(tmp, _MODE)
     record(path, os.stat(tmp))
     os.replace(tmp, path)
     return Path(path)
 
 
-def atomic_write_bytes(path, data: bytes) -> Path:
+def atomic_write_bytes(path, data: bytes, replace_foreign: bool = False) -> Path:
     path = Path(path)
+    inside_own_folder(path)
+    if not replace_foreign:
+        refuse_foreign(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX, suffix="-" + path.name)
     try:
@@ -134,7 +215,7 @@ def atomic_write_bytes(path, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        return commit(tmp, path)
+        return commit(tmp, path, replace_foreign)
     except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -194,11 +275,17 @@ def read_text(path, what: str = "file") -> str:
     """UTF-8 text of ``path``; DataError naming it if absent, unreadable or not text."""
     path = Path(path)
     try:
+        st = os.stat(path)
+        if stat.S_ISDIR(st.st_mode):
+            raise DataError(f"{path}: is a folder, expected a {what}")
+        if not stat.S_ISREG(st.st_mode):
+            raise DataError(f"{path}: not a regular file, expected a {what}")
+        if st.st_size > MAX_READ_BYTES:
+            raise DataError(f"{path}: {st.st_size / 1e6:.0f} MB, more than any {what} "
+                            f"this program writes ({MAX_READ_BYTES >> 20} MiB)")
         data = path.read_bytes()
     except FileNotFoundError:
         raise DataError(f"{path}: {what} not found") from None
-    except IsADirectoryError:
-        raise DataError(f"{path}: is a folder, expected a {what}") from None
     except OSError as exc:
         raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from None
     try:
@@ -257,7 +344,7 @@ def load_npz(path, keys: tuple[str, ...] = (), what: str = "array file") -> dict
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: {what} not found")
-    with open(path, "rb") as f:
+    with open(path, "rb") as f:   # (is_file: a regular file, so no FIFO can block here)
         head = f.read(4)
     if head[:1] == b"\x80":   # the pickle protocol's first byte
         raise DataError(f"{path}: a pickle, not an .npz {what}; pickles are never loaded")
@@ -265,6 +352,7 @@ def load_npz(path, keys: tuple[str, ...] = (), what: str = "array file") -> dict
         raise DataError(f"{path}: damaged {what} (not an .npz archive"
                         f"{', empty' if not head else ''})")
     try:
+        _check_expanded_size(path, what)
         with np.load(path, allow_pickle=False) as z:
             names = set(z.files)
             missing = [k for k in keys if k not in names]
@@ -278,6 +366,34 @@ def load_npz(path, keys: tuple[str, ...] = (), what: str = "array file") -> dict
         cause = "an array holds Python objects, never loaded" if "pickle" in str(exc) \
             else f"{type(exc).__name__}: {str(exc)[:100]}"
         raise DataError(f"{path}: damaged {what} ({cause})") from None
+
+
+def _array_bytes_limit() -> int:
+    """A quarter of the machine's memory: no file this program writes expands to more
+    (the largest, a checkpoint of the largest allowed run, is ~2 GB)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 4
+    except (ValueError, OSError, AttributeError):
+        return 2 << 30
+
+
+def _check_expanded_size(path: Path, what: str) -> None:
+    """Refuse an .npz whose arrays would take more memory than :func:`_array_bytes_limit`
+    -- a 2 MB deflated file can declare gigabytes -- from the headers alone, before
+    anything is allocated."""
+    total, limit = 0, _array_bytes_limit()
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            with zf.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+                else:
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+            total += int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+            if total > limit:
+                raise DataError(f"{path}: its arrays would take {total / 1e9:.1f} GB, more "
+                                f"than this program ever writes in a {what}")
 
 
 def finite_scalar(z: dict, key: str, path) -> float:

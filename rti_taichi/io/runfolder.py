@@ -18,11 +18,13 @@ The rules (README, "Robust runs"):
 from __future__ import annotations
 
 import datetime
+import errno
 import fcntl
 import json
 import os
 import socket
 import stat
+import sys
 import uuid
 from pathlib import Path
 
@@ -39,7 +41,14 @@ class RunFolderError(Exception):
 
 def expand(path) -> Path:
     """``~`` expanded, made absolute (not resolved: a symlink stays visible)."""
-    return Path(os.path.abspath(os.path.expanduser(str(path))))
+    text = str(path)
+    try:
+        if "\0" in text:
+            raise ValueError("a NUL character")
+        text.encode(sys.getfilesystemencoding(), "strict")
+        return Path(os.path.abspath(os.path.expanduser(text)))
+    except (ValueError, UnicodeError, RuntimeError) as exc:  # RuntimeError: ~nosuchuser
+        raise RunFolderError(f"folder {text[:80]!r} cannot be used as a path ({exc})") from None
 
 
 def refuse_dangerous(folder: Path, what: str = "output folder") -> None:
@@ -70,7 +79,7 @@ def read_marker(folder: Path, kind: str = "run") -> dict | None:
         if not stat.S_ISREG(os.lstat(path).st_mode):
             return None
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     if isinstance(data, dict) and data.get("program") == output.PROGRAM \
             and data.get("kind") == kind:
@@ -150,13 +159,23 @@ def clear_own(folder: Path) -> int:
 
 def remove_temporaries(folder: Path) -> int:
     """Delete this program's temporary files below ``folder`` (left by a kill); nothing
-    else.  Returns how many."""
+    else, and nothing inside another run folder nested in it (that run may be writing).
+    Returns how many."""
     removed = 0
-    for rel, st in list(_walk(folder)):
-        if stat.S_ISREG(st.st_mode) and Path(rel).name.startswith(TMP_PREFIX):
-            (Path(folder) / rel).unlink()
-            removed += 1
+    for top, dirs, files in os.walk(folder, followlinks=False):
+        dirs[:] = [d for d in dirs if not os.path.lexists(Path(top) / d / MARKER)]
+        for name in files:
+            p = Path(top) / name
+            if name.startswith(TMP_PREFIX) and stat.S_ISREG(os.lstat(p).st_mode):
+                p.unlink()
+                removed += 1
     return removed
+
+
+def symlinks(folder: Path) -> list[str]:
+    """The symlinks below ``folder``: a run writes into its folder by fixed names, and a
+    link (``frames -> ~/photos``) would make those writes land elsewhere."""
+    return sorted(rel for rel, st in _walk(folder) if stat.S_ISLNK(st.st_mode))
 
 
 def lock_folder(run_dir: Path):
@@ -164,7 +183,17 @@ def lock_folder(run_dir: Path):
     ends, however it ends: no stale locks).  Returns the open lock file, to be kept for
     as long as the run writes; RunFolderError if another process holds it -- two runs
     writing one folder would interleave checkpoints and frames."""
-    f = open(Path(run_dir) / LOCK_NAME, "a+")
+    path = Path(run_dir) / LOCK_NAME
+    try:  # never through a symlink, never anything but a regular file (the pid is written)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise RunFolderError(f"{path} is a symlink; refusing to use {run_dir}") from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise RunFolderError(f"{path} is not a regular file; refusing to use {run_dir}")
+    f = os.fdopen(fd, "a+")
     try:
         fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -204,6 +233,10 @@ def prepare_folder(run_dir, overwrite: bool, resume: bool):
         if read_marker(folder) is None:
             raise RunFolderError(f"--resume: {given} is not a run folder of rti-taichi "
                                  f"(no {MARKER}); start a new run with -o")
+        links = symlinks(folder)
+        if links:
+            raise RunFolderError(f"--resume: {given} holds symlinks ({_listed(links)}); "
+                                 f"a run never writes through a link: remove them")
         lock = lock_folder(folder)
         try:
             remove_temporaries(folder)

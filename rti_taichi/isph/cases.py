@@ -1,10 +1,16 @@
 """Initial particle layouts of the cases (the solver never sees a case's geometry).
 
-Every case fills the box with a uniform lattice of spacing dx = H/nx (particle centres at
-((i + 1/2) dx, (j + 1/2) dx)) and sets the colour of each particle: 0 light, 1 heavy.  The
-perturbed interface is made, as in the seed paper (section III), by swapping colours of
-the particles near it -- the lattice itself is not deformed.  All particles have the same
-volume dx^2, so mass = rho dx^2.
+The layout is ``case.layout`` as resolved by the configuration (``Derived.layout``:
+``auto`` is the layout the kind was validated on, config's ``LAYOUTS_OF_KIND``):
+
+* ``lattice`` (rti, stratified): a uniform lattice of spacing dx = H/nx (particle centres
+  at ((i + 1/2) dx, (j + 1/2) dx)), the colour of each particle set: 0 light, 1 heavy.
+  The perturbed interface is made, as in the seed paper (section III), by swapping
+  colours of the particles near it -- the lattice itself is not deformed;
+* ``rings`` (droplet): the drop on concentric rings, the lattice beyond (:func:`ring_layout`);
+* ``columns`` (rti): each lattice column split at the interface (:func:`column_layout`).
+
+All particles have the same volume dx^2, so mass = rho dx^2.
 """
 from __future__ import annotations
 
@@ -118,11 +124,14 @@ def hydrostatic_pressure(cfg: Config, pos: np.ndarray, colour: np.ndarray) -> np
 
 
 def initial_state(cfg: Config, layout: tuple | None = None):
-    """Positions, velocities, colours, densities, viscosities, pressures (NumPy)."""
+    """Positions, velocities, colours, densities, viscosities, pressures (NumPy), on the
+    layout ``cfg.derived().layout`` unless ``layout`` = (positions, colours) is given."""
     d = cfg.derived()
-    if layout is None and cfg.case.kind == "droplet" and cfg.case.layout == "rings":
+    # d.layout: case.layout with auto resolved to the kind's validated layout (config's
+    # LAYOUTS_OF_KIND; validation refuses a layout the kind does not have)
+    if layout is None and d.layout == "rings":
         layout = ring_layout(cfg)
-    if layout is None and cfg.case.kind == "rti" and cfg.case.layout == "columns":
+    if layout is None and d.layout == "columns":
         pos, colour = column_layout(cfg)
     elif layout is None:
         pos = lattice(cfg.case.width, cfg.case.height, d.nx, d.ny)

@@ -28,22 +28,33 @@ Ghost pressures follow the Neumann condition (see :mod:`boundary`): p_g = p_k + 
 with o_g moved to the right-hand side.
 
 The system is assembled in a Taichi kernel straight into preallocated NumPy CSR arrays
-and solved by conjugate gradients preconditioned with a pyamg smoothed-aggregation
-hierarchy, which is reused across steps and rebuilt every ``amg_rebuild_every`` steps or
-when the iteration count passes ``amg_rebuild_iters``.
+and solved by conjugate gradients (:mod:`rti_taichi.linalg.krylov`) preconditioned with
+a pyamg smoothed-aggregation hierarchy (:mod:`rti_taichi.linalg.amg`: the sparsified
+proxy and the V-cycle), which is reused across steps and rebuilt every
+``amg_rebuild_every`` steps or when the iteration count passes ``amg_rebuild_iters``.
+This module is the Taichi side (assembly, projection) and :class:`PressureSolver`, which
+ties them together; ``sparsified``, ``SPARSIFY_TOL``, ``SMOOTHERS``, ``VCycle`` and
+``pcg`` are re-exported from linalg for older imports.
 """
 
 import time
 from dataclasses import dataclass
 
 import numpy as np
-import pyamg
 import scipy.sparse as sp
 import taichi as ti
-from pyamg import amg_core
 
+from ..linalg.amg import SMOOTHERS, SPARSIFY_TOL, VCycle, build_hierarchy, sparsified  # noqa: F401
+from ..linalg.krylov import pcg
 from ..sph.kernel import kernel_f
 from ..sph.operators import divergence
+
+# A source that is uniform (e.g. the density term on a lattice at rest with g = 0)
+# projects onto the range of A as rounding noise, of the order of the machine epsilon
+# (2.2e-16) times ||b||; a relative tolerance on noise is unreachable.  Below
+# UNIFORM_SOURCE_RTOL times ||b|| (the source before the projection) the projected source
+# counts as zero: far above that noise, far below any real source.
+UNIFORM_SOURCE_RTOL = 1e-10
 
 
 @ti.kernel
@@ -118,135 +129,6 @@ class SolveInfo:
     t_solve: float
 
 
-# The SPH Laplacian couples each particle to ~28 neighbours (support 3h), most of them
-# weakly.  Built on that stencil, smoothed aggregation forms huge aggregates (20000 ->
-# 621 unknowns at 100x200) and its V-cycle spends its time smoothing 28 entries a row.
-# The hierarchy is therefore built on a sparsified copy -- couplings weaker than
-# SPARSIFY_TOL min(a_ii, a_jj) dropped and lumped onto the diagonal, which keeps the
-# matrix symmetric with zero row sums (the same null space) -- while CG iterates with the
-# full matrix, so the solution is unchanged.  Measured at 100x200, tolerance 1e-6:
-# 13 iterations, 56 ms on the full stencil; 6 iterations, 35 ms on the sparsified one
-# (8.9 entries a row).
-SPARSIFY_TOL = 0.05
-
-# pyamg's default smoother for SA is a symmetric Gauss-Seidel sweep (forward then
-# backward) before and after the coarse correction: four sweeps a level.  A forward
-# sweep before and a backward one after keeps the V-cycle symmetric (the adjoint of the
-# pre-smoother is the post-smoother), which is all CG needs, with half the sweeps.
-# Measured on a 100x200 PPE (benchmark case, t* = 3): 15 iterations instead of 13,
-# V-cycle 1.6 instead of 2.8 ms; over a 60x120 run to t* = 5, Krylov time 6.9 vs 9.4 s.
-SMOOTHERS = dict(presmoother=("gauss_seidel", {"sweep": "forward"}),
-                 postsmoother=("gauss_seidel", {"sweep": "backward"}))
-
-
-def sparsified(a: sp.csr_matrix, tol: float) -> sp.csr_matrix:
-    d = a.diagonal()
-    rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
-    # relative to the smaller of the two diagonals (symmetric): across a density jump the
-    # light row's coupling to a heavy neighbour is small next to its own diagonal but
-    # dominant in the heavy row, and dropping it would cut the phases apart
-    keep = (np.abs(a.data) >= tol * np.minimum(d[rows], d[a.indices])) | (a.indices == rows)
-    # copies of the index arrays: eliminate_zeros() compacts them in place, and `a` (the
-    # matrix kept for checkpoints) must not change
-    f = sp.csr_matrix((np.where(keep, a.data, 0.0), a.indices.copy(), a.indptr.copy()),
-                      shape=a.shape)
-    f.eliminate_zeros()
-    f = (f - sp.diags(np.asarray(f.sum(axis=1)).ravel())).tocsr()
-    f.sort_indices()
-    return f
-
-
-class VCycle:
-    """One V-cycle of a pyamg smoothed-aggregation hierarchy built with
-    :data:`SMOOTHERS`, less its constant component: ``M @ r``.
-
-    The operator is the one pyamg's ``MultilevelSolver.aspreconditioner`` applies (same
-    smoothers, transfer operators and coarse solver), written out because pyamg's wraps
-    it in a stand-alone solve that computes two extra residual norms (two sparse
-    mat-vecs per application, about a third of the cycle on the finest level), calls
-    each smoother through a wrapper that re-validates its arguments (~10 us a call, 8
-    calls a cycle) and keeps the coarse levels in BSR format with 1x1 blocks, slower
-    than CSR for the same numbers.  Here the Gauss-Seidel sweeps call pyamg's compiled
-    kernel directly on CSR arrays converted once per hierarchy.
-
-    The constant is removed because A's null space is the constants, and a search
-    direction with a constant part makes p.Ap round to a tiny negative number, which CG
-    reads as an indefinite matrix."""
-
-    def __init__(self, hierarchy):
-        self.levels = []
-        for lvl in hierarchy.levels[:-1]:
-            a = sp.csr_matrix(lvl.A)
-            a.sort_indices()
-            self.levels.append((a, a.indptr, a.indices, a.data, a.shape[0],
-                                sp.csr_matrix(lvl.R), sp.csr_matrix(lvl.P)))
-        self.coarse_a = hierarchy.levels[-1].A
-        self.coarse_solver = hierarchy.coarse_solver
-        self.n = hierarchy.levels[0].A.shape[0]
-
-    def _cycle(self, k: int, b: np.ndarray) -> np.ndarray:
-        if k == len(self.levels):
-            return np.asarray(self.coarse_solver(self.coarse_a, b)).ravel()
-        a, ap, aj, ax, n, r, p = self.levels[k]
-        x = np.zeros_like(b)
-        amg_core.gauss_seidel(ap, aj, ax, x, b, 0, n, 1)          # forward sweep
-        x += p @ self._cycle(k + 1, r @ (b - a @ x))
-        amg_core.gauss_seidel(ap, aj, ax, x, b, n - 1, -1, -1)    # backward sweep
-        return x
-
-    def __matmul__(self, r: np.ndarray) -> np.ndarray:
-        z = self._cycle(0, np.ascontiguousarray(r, dtype=np.float64).ravel())
-        z -= z.mean()
-        return z
-
-    __call__ = __matmul__
-
-
-def pcg(a: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, m, tol: float, maxiter: int,
-        residuals: list | None = None) -> tuple[np.ndarray, int]:
-    """Preconditioned conjugate gradients (Saad 2003, alg. 9.1), the iteration of
-    ``pyamg.krylov.cg`` with its default criterion ||r|| < tol ||b|| and its recurrence
-    (r recomputed as b - A x every 8th iteration against drift), without its per-call
-    argument checks.  Returns (x, info): info 0 converged, ``maxiter`` not converged,
-    -1 breakdown (p.Ap < 0 or r.Mr < 0: an indefinite matrix or preconditioner).
-    ``residuals`` receives ||r|| before the first and after every iteration."""
-    x = np.array(x0, dtype=np.float64, copy=True)
-    r = b - a @ x
-    z = m @ r
-    p = z.copy()
-    rz = float(np.dot(r, z))
-    normr = float(np.linalg.norm(r))
-    if residuals is not None:
-        residuals[:] = [normr]
-    normb = float(np.linalg.norm(b)) or 1.0
-    rtol = tol * normb
-    if normr < rtol:
-        return x, 0
-    for it in range(1, maxiter + 1):
-        ap = a @ p
-        pap = float(np.dot(ap, p))
-        if pap <= 0.0:  # (pyamg: < 0, then a division by zero at exactly 0)
-            return x, -1
-        alpha = rz / pap
-        x += alpha * p
-        if (it - 1) % 8 and it > 1:
-            r -= alpha * ap
-        else:
-            r = b - a @ x
-        z = m @ r
-        rz_old, rz = rz, float(np.dot(r, z))
-        if rz <= 0.0:   # (rz = 0 with r != 0 would make the next beta 0/0)
-            return x, -1
-        p *= rz / rz_old
-        p += z
-        normr = float(np.linalg.norm(r))
-        if residuals is not None:
-            residuals.append(normr)
-        if normr < rtol:
-            return x, 0
-    return x, maxiter
-
-
 class PressureSolver:
     """Assembles and solves the PPE of one simulation; keeps the AMG hierarchy."""
 
@@ -306,9 +188,8 @@ class PressureSolver:
         t2 = time.perf_counter()
         residuals: list[float] = []
         bnorm = float(np.linalg.norm(b))
-        # A source that is uniform (e.g. the density term on a lattice at rest with g = 0)
-        # projects to rounding noise; a relative tolerance on noise is unreachable.
-        if bnorm <= 1e-10 * float(np.linalg.norm(self.b)):
+        # a uniform source projects to rounding noise (see UNIFORM_SOURCE_RTOL)
+        if bnorm <= UNIFORM_SOURCE_RTOL * float(np.linalg.norm(self.b)):
             bnorm = 0.0
         if bnorm == 0.0:
             p = p0.copy()
@@ -350,20 +231,7 @@ class PressureSolver:
 
     @staticmethod
     def _build_hierarchy(a: sp.csr_matrix, sparsify: bool = True):
-        # pyamg's setup estimates spectral radii (prolongation smoother weights) from a
-        # start vector drawn from NumPy's *global* RNG (pyamg.util.linalg
-        # .approximate_spectral_radius): unseeded, two identical runs -- or a resumed run
-        # and the uninterrupted one -- would get slightly different preconditioners and
-        # PPE solutions (~1e-14 differences in x after one step).  A fixed seed makes the
-        # hierarchy a function of the matrix alone; the caller's RNG state is restored.
-        saved = np.random.get_state()
-        np.random.seed(20240607)
-        try:
-            proxy = sparsified(a, SPARSIFY_TOL) if sparsify else a
-            return pyamg.smoothed_aggregation_solver(proxy, symmetry="symmetric",
-                                                     max_coarse=200, **SMOOTHERS)
-        finally:
-            np.random.set_state(saved)
+        return build_hierarchy(a, sparsify)
 
     # The preconditioner is part of the state that makes a resumed run identical to an
     # uninterrupted one.  pyamg hierarchies do not pickle, but their setup is

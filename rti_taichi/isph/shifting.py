@@ -23,6 +23,7 @@ with the corrective gradient of eq. (5) (``solver.shifting_velocity_correction``
 import taichi as ti
 
 from ..sph.operators import velocity_gradient
+from ..sph.twins import R_COINCIDENT
 
 
 @ti.kernel
@@ -42,7 +43,7 @@ def compute_shift(st: ti.template(), coeff: ti.f64, umax_dt: ti.f64, max_shift: 
             for k in range(nn):
                 xij = st.x[i] - st.x[st.nbr[i, k]]
                 r = xij.norm()
-                if r > 1e-12:
+                if r > R_COINCIDENT * h:   # coincident pairs push nowhere
                     acc += rbar * rbar / (r * r * r) * xij
             d = coeff * umax_dt * acc
             if tangential and st.interface[i]:

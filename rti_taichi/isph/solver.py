@@ -29,6 +29,13 @@ from ..sph.neighbours import NeighbourGrid
 from ..sph.particles import ParticleState
 from .pressure import PressureSolver, project_velocity
 
+# remaining / dt (a number of steps) may exceed a whole number by rounding; up to
+# STEP_COUNT_SLACK steps above it, it counts as that whole number (no extra tiny step)
+STEP_COUNT_SLACK = 1e-9
+# a shift is a smoothing move, not dynamics: it may not bring a particle closer to a wall
+# than SHIFT_WALL_MARGIN dx (unless it already is), so it never reaches or crosses one
+SHIFT_WALL_MARGIN = 0.05
+
 
 class Diverged(RuntimeError):
     """The run left the physical regime (NaN, particle out of the box, runaway speed,
@@ -211,7 +218,7 @@ class Simulation:
         if remaining <= 0:
             return dt, name
         # land exactly on the next output time with equal sub-steps
-        n = max(1, math.ceil(remaining / dt - 1e-9))
+        n = max(1, math.ceil(remaining / dt - STEP_COUNT_SLACK))
         return remaining / n, name
 
     # --------------------------------------------------------------- geometry
@@ -308,7 +315,8 @@ class Simulation:
             shifting.compute_shift(st, s.shifting, self.max_speed * dt, s.shifting_max * d.dx,
                                    int(s.shifting_interface == "tangential"),
                                    int(s.shifting_velocity_correction), h)
-            shifting.apply_shift(st, self.width, self.height, 0.05 * d.dx, int(self.periodic))
+            shifting.apply_shift(st, self.width, self.height, SHIFT_WALL_MARGIN * d.dx,
+                                 int(self.periodic))
         if self.periodic:
             wrap_periodic(st, self.width)
         extremes(st, self.width, self.height, int(self.periodic), self._ext)

@@ -27,6 +27,16 @@ import taichi as ti
 from ..sph.kernel import kernel_w
 from ..sph.operators import grad_w, gradient
 
+# Guards of the curvature's moment matrix M, which is summed over the interface
+# neighbours only (a band a few rows wide), so it is far from the identity of a
+# full support (det 1, trace DIM = 2) and smaller guards than twins.MOMENT_DET_MIN apply:
+# CURVATURE_DET_MIN, of det M (full-support value 1): below it the band is too thin or
+#   one-sided to invert M, and the isotropic estimate div n = 2 tr(G) / tr(M) is used;
+# CURVATURE_TRACE_MIN, of tr M (full-support value 2): below it particle i has
+#   (almost) no interface neighbours, and its raw curvature is 0.
+CURVATURE_DET_MIN = 1e-3
+CURVATURE_TRACE_MIN = 1e-6
+
 
 @ti.kernel
 def interface_normals(st: ti.template(), h: ti.f64, threshold: ti.f64):
@@ -58,12 +68,12 @@ def curvature(st: ti.template(), h: ti.f64):
                     g += (st.normal[j] - st.normal[i]).outer_product(gw)
             det = m.determinant()
             div = 0.0
-            if ti.abs(det) > 1e-3:
+            if ti.abs(det) > CURVATURE_DET_MIN:
                 # grad n = g M^{-1}; div n = trace
                 div = (g @ m.inverse()).trace()
             else:
                 tr = m.trace()
-                if tr > 1e-6:
+                if tr > CURVATURE_TRACE_MIN:
                     div = 2.0 * g.trace() / tr
             kappa = -div
         st.curvature_raw[i] = kappa

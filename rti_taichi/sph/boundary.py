@@ -18,11 +18,15 @@ were reflected):
 * pressure: the Neumann condition of eq. (19), grad p . n = (rho/dt) v* . n, integrated
   across the mirror:  p_g = p_src + rho_src v*_src . (x_g - x_src) / dt.  At rest
   v* = g dt and this is exactly the hydrostatic mirror, so walls hold a fluid at rest.
+
+:func:`make_ghosts` is written for 2-D (the 3 x 3 images of a rectangle); the rest takes
+the dimension from ``twins.DIM``.
 """
 
 import taichi as ti
 
 from .particles import ParticleState
+from .twins import DIM
 
 
 @ti.kernel
@@ -111,7 +115,7 @@ def fill_ghost_scalars(st: ti.template()):
         st.interface[g] = st.interface[s]
         n = st.normal[s]
         r = st.refl[g]
-        for c in ti.static(range(2)):
+        for c in ti.static(range(DIM)):
             if r[c] == 1:
                 n[c] = -n[c]
         st.normal[g] = n

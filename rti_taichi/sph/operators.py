@@ -17,8 +17,12 @@ Here grad_i W_ij = F(r_ij) x_ij with x_ij = x_i - x_j and F = (dW/dr)/r (kernel.
 import taichi as ti
 
 from .kernel import kernel_f, kernel_w
+from .twins import DIM, LAP_NORM_D_MIN, MOMENT_DET_MIN
 
-DIM = 2
+# the spatial dimension is a compile-time constant (twins.DIM): vectors and matrices below
+# are DIM-sized; the vorticity (a scalar only in 2-D) is the one 2-D-only operator here
+vec = ti.types.vector(DIM, ti.f64)
+mat = ti.types.matrix(DIM, DIM, ti.f64)
 
 
 @ti.kernel
@@ -43,9 +47,10 @@ def number_density(st: ti.template(), h: ti.f64):
 def correction_tensor(st: ti.template(), h: ti.f64):
     """The inverse of the transposed moment matrix of eq. (5), and d/D_i for the
     second derivatives.  Where the moment matrix is near singular (a particle with too
-    few neighbours, e.g. flung into a gap) the uncorrected gradient is used instead."""
+    few neighbours, e.g. flung into a gap: |det| <= twins.MOMENT_DET_MIN) the uncorrected
+    gradient is used instead; D_i is floored at twins.LAP_NORM_D_MIN."""
     for i in range(st.n_fluid):
-        m = ti.Matrix.zero(ti.f64, 2, 2)
+        m = ti.Matrix.zero(ti.f64, DIM, DIM)
         d_i = 0.0
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
@@ -56,15 +61,15 @@ def correction_tensor(st: ti.template(), h: ti.f64):
             m += (-xij).outer_product(gw)
             d_i -= f * r * r
         det = m.determinant()
-        corr = ti.Matrix.identity(ti.f64, 2)
-        if ti.abs(det) > 0.05:
+        corr = ti.Matrix.identity(ti.f64, DIM)
+        if ti.abs(det) > MOMENT_DET_MIN:
             corr = m.transpose().inverse()
         st.corr[i] = corr
-        st.lap_norm[i] = DIM / ti.max(d_i, 0.05)
+        st.lap_norm[i] = DIM / ti.max(d_i, LAP_NORM_D_MIN)
 
 
 @ti.func
-def grad_w(st: ti.template(), i: ti.i32, j: ti.i32, h: ti.f64) -> ti.math.vec2:
+def grad_w(st: ti.template(), i: ti.i32, j: ti.i32, h: ti.f64) -> vec:
     """grad_i W_ij (1/m^3)."""
     xij = st.x[i] - st.x[j]
     return kernel_f(xij.norm(), h) * xij
@@ -77,9 +82,9 @@ def pair_f(st: ti.template(), i: ti.i32, j: ti.i32, h: ti.f64) -> ti.f64:
 
 
 @ti.func
-def gradient(st: ti.template(), f: ti.template(), i: ti.i32, h: ti.f64) -> ti.math.vec2:
+def gradient(st: ti.template(), f: ti.template(), i: ti.i32, h: ti.f64) -> vec:
     """Corrective gradient of the scalar field f at fluid particle i, eq. (5)."""
-    g = ti.Vector([0.0, 0.0])
+    g = ti.Vector.zero(ti.f64, DIM)
     for k in range(st.n_nbr[i]):
         j = st.nbr[i, k]
         g += (f[j] - f[i]) / st.psi[j] * grad_w(st, i, j, h)
@@ -97,10 +102,10 @@ def divergence(st: ti.template(), v: ti.template(), i: ti.i32, h: ti.f64) -> ti.
 
 
 @ti.func
-def velocity_gradient(st: ti.template(), i: ti.i32, h: ti.f64) -> ti.math.mat2:
+def velocity_gradient(st: ti.template(), i: ti.i32, h: ti.f64) -> mat:
     """Corrective gradient of st.v at fluid particle i, eq. (5): G[a, b] = dv_a/dx_b
     (1/s).  Wall ghosts must hold the velocity the caller wants mirrored."""
-    g = ti.Matrix.zero(ti.f64, 2, 2)
+    g = ti.Matrix.zero(ti.f64, DIM, DIM)
     for k in range(st.n_nbr[i]):
         j = st.nbr[i, k]
         g += (st.v[j] - st.v[i]).outer_product(grad_w(st, i, j, h)) / st.psi[j]
@@ -139,7 +144,7 @@ def laplacian_scalar_field(st: ti.template(), f: ti.template(), out: ti.template
 @ti.kernel
 def vorticity_field(st: ti.template(), out: ti.template(), h: ti.f64):
     """omega = dv_y/dx - dv_x/dy (1/s) by the corrective gradient, with no-slip ghosts
-    (the caller fills them: boundary.fill_ghost_velocity_noslip)."""
+    (the caller fills them: boundary.fill_ghost_velocity_noslip).  2-D only."""
     for i in range(st.n_fluid):
         g = velocity_gradient(st, i, h)
         out[i] = g[1, 0] - g[0, 1]

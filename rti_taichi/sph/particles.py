@@ -12,6 +12,7 @@ import taichi as ti
 
 from ..config import auto_neighbour_slots as neighbour_capacity  # noqa: F401 (one home)
 from .kernel import SUPPORT
+from .twins import DIM
 
 
 def ghost_capacity(nx: int, ny: int, h_over_dx: float) -> int:
@@ -45,31 +46,31 @@ class ParticleState:
         self.cap = self.n_fluid + self.ghost_cap
         self.nbr_cap = int(nbr_capacity) or neighbour_capacity(h_over_dx)
         n, cap = self.n_fluid, self.cap
-        self.x = ti.Vector.field(2, ti.f64, cap)
-        self.v = ti.Vector.field(2, ti.f64, cap)
-        self.vstar = ti.Vector.field(2, ti.f64, cap)
-        self.x_old = ti.Vector.field(2, ti.f64, n)
-        self.v_old = ti.Vector.field(2, ti.f64, n)
-        self.acc = ti.Vector.field(2, ti.f64, n)
-        self.shift = ti.Vector.field(2, ti.f64, n)
-        self.shift_dv = ti.Vector.field(2, ti.f64, n)
+        self.x = ti.Vector.field(DIM, ti.f64, cap)
+        self.v = ti.Vector.field(DIM, ti.f64, cap)
+        self.vstar = ti.Vector.field(DIM, ti.f64, cap)
+        self.x_old = ti.Vector.field(DIM, ti.f64, n)
+        self.v_old = ti.Vector.field(DIM, ti.f64, n)
+        self.acc = ti.Vector.field(DIM, ti.f64, n)
+        self.shift = ti.Vector.field(DIM, ti.f64, n)
+        self.shift_dv = ti.Vector.field(DIM, ti.f64, n)
         self.p = ti.field(ti.f64, cap)
         self.rho = ti.field(ti.f64, cap)
         self.mu = ti.field(ti.f64, cap)
         self.colour = ti.field(ti.i32, cap)
         self.smooth_colour = ti.field(ti.f64, cap)
         self.psi = ti.field(ti.f64, cap)
-        self.corr = ti.Matrix.field(2, 2, ti.f64, n)
+        self.corr = ti.Matrix.field(DIM, DIM, ti.f64, n)
         self.lap_norm = ti.field(ti.f64, n)
-        self.grad_c = ti.Vector.field(2, ti.f64, cap)
-        self.normal = ti.Vector.field(2, ti.f64, cap)
+        self.grad_c = ti.Vector.field(DIM, ti.f64, cap)
+        self.normal = ti.Vector.field(DIM, ti.f64, cap)
         self.interface = ti.field(ti.i32, cap)
         self.curvature = ti.field(ti.f64, n)
         self.curvature_raw = ti.field(ti.f64, n)
         self.div = ti.field(ti.f64, n)
         self.src = ti.field(ti.i32, cap)
-        self.refl = ti.Vector.field(2, ti.i32, cap)
-        self.gdisp = ti.Vector.field(2, ti.f64, cap)
+        self.refl = ti.Vector.field(DIM, ti.i32, cap)
+        self.gdisp = ti.Vector.field(DIM, ti.f64, cap)
         self.n_ghost = ti.field(ti.i32, ())
         # neighbour table of fluid particles (ghosts need none)
         self.nbr = ti.field(ti.i32, (n, self.nbr_cap))
@@ -87,8 +88,8 @@ class ParticleState:
             out[:n] = a
             return out
 
-        self.x.from_numpy(pad(x, (cap, 2), np.float64))
-        self.v.from_numpy(pad(v, (cap, 2), np.float64))
+        self.x.from_numpy(pad(x, (cap, DIM), np.float64))
+        self.v.from_numpy(pad(v, (cap, DIM), np.float64))
         self.colour.from_numpy(pad(colour, cap, np.int32))
         self.rho.from_numpy(pad(rho, cap, np.float64))
         self.mu.from_numpy(pad(mu, cap, np.float64))

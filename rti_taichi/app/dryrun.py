@@ -1,0 +1,59 @@
+"""``rti-taichi run --dry-run``: the derived quantities, the first time step and its
+limit, and the estimate of what the run will allocate and write (config's
+resource_estimate)."""
+from __future__ import annotations
+
+import math
+
+from ..config import Config
+
+EPS = 1e-9   # as the run loop's output grid (app/runner.py)
+
+
+def dry_run_report(cfg: Config) -> str:
+    """Derived quantities, the first time step and its limit, a memory estimate."""
+    from ..config import resource_estimate
+    d = cfg.derived()
+    s = cfg.solver
+    lim = {"viscous": s.viscous_coeff * d.h ** 2 / max(d.mu_heavy / d.rho_heavy,
+                                                      d.mu_light / d.rho_light)}
+    if d.gravity > 0:
+        lim["force"] = s.force_coeff * math.sqrt(d.h / d.gravity)
+    if d.sigma > 0:
+        lim["capillary"] = s.capillary_coeff * math.sqrt(
+            0.5 * (d.rho_light + d.rho_heavy) * d.h ** 3 / (2 * math.pi * d.sigma))
+    if s.dt_max is not None:
+        lim["dt_max"] = s.dt_max * d.time_unit
+    name = min(lim, key=lim.get)
+    dt = lim[name]
+    if s.dt_fixed is not None:
+        name, dt = "fixed", s.dt_fixed * d.time_unit
+    # as Simulation.choose_dt: equal sub-steps that land on the first output time
+    o = cfg.output
+    first_stop = min([o.every, o.checkpoint_every, cfg.time.t_end]
+                     + [t for t in cfg.snapshot_times() if t > EPS]) * d.time_unit
+    n_sub = max(1, math.ceil(first_stop / dt - 1e-9))
+    dt_first = first_stop / n_sub
+    landing = (f"; {n_sub} equal step{'s' if n_sub > 1 else ''} to the first output at "
+               f"t* = {first_stop / d.time_unit:g}" if dt_first < dt * (1 - 1e-12) else "")
+    est = resource_estimate(cfg)
+    fh, fw = est["frame_shape"]
+    lines = [
+        f"particles      {d.n_particles} ({d.nx} x {d.ny}), dx = {d.dx:.5g} m, h = {d.h:.5g} m",
+        f"layout         {d.layout}" + (" (auto: the layout this kind was validated on)"
+                                        if cfg.case.layout == "auto" else ""),
+        f"densities      rho_light = {d.rho_light:g}, rho_heavy = {d.rho_heavy:g} kg/m^3",
+        f"masses         light {d.rho_light * d.dx ** 2:.5g}, heavy {d.rho_heavy * d.dx ** 2:.5g} kg/m",
+        f"viscosities    mu_light = {d.mu_light:.5g}, mu_heavy = {d.mu_heavy:.5g} Pa s",
+        f"tension        sigma = {d.sigma:.5g} N/m",
+        f"time unit      {d.time_unit:.5g} s per t*",
+        f"first dt       {dt_first:.4g} s = {dt_first / d.time_unit:.4g} t* (limited by "
+        f"{name}{landing})",
+        f"memory         about {est['memory_bytes'] / 1e6:.0f} MB of particle data and "
+        f"frame buffers ({est['neighbour_slots']} neighbour slots per particle; + about "
+        f"0.2 GB for the Taichi runtime)",
+        f"outputs        {est['diagnostics_rows']} diagnostics rows, {est['frames']} frames "
+        f"({fw} x {fh} px), {est['snapshots']} snapshots, {est['checkpoints']} "
+        f"checkpoints; about {est['disk_bytes'] / 1e6:.0f} MB on disk",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,280 @@
+"""``rti-taichi study convergence``: the seed paper's benchmark at several resolutions.
+
+The embedded default case (Re 420, rho2/rho1 = 1.8, mu2/mu1 = 1.8, y = 1 - 0.15 sin 2 pi
+x) at each ``--resolutions`` nx (members ``nx=<N>``), with the initial interface on the
+conforming layout (``case.layout: columns``, see ``cases.column_layout``; ``--set
+case.layout=lattice`` for the paper's colour swap on the lattice).
+
+Outputs: ``interfaces.png`` (the 0.5 contours of the smoothed colour at the last time,
+overlaid: the paper's Fig. 1), ``tips.png`` (tip positions against t*), ``tips.csv``
+(y_spike / y_bubble at each report time per resolution, from the particles -- lowest
+heavy / highest light particle -- and from the interface -- min / max y of the contour),
+``differences.csv`` (|y(N_k+1) - y(N_k)| per time, and the maximum over t* <=
+:data:`CLAIM_T_MAX`).  The convergence statement uses the *interface* tips: they vary
+continuously, the particle tips jump by about dx.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Sequence
+
+from ...analysis import interface
+from ...config import load_config
+from ...io import output
+from . import plotting
+from .members import (CONTOUR_LEVEL, GRID_REFINE, MemberData, all_members, interface_at,
+                      members_json, particle_tips)
+from .protocol import (Study, StudyError, StudyRun, build, load, parse_floats,
+                       parse_resolutions, whole_times, write_report, yaml_list)
+from .report import fmt, md_table, members_section, parameter_table, status_note
+
+NAME = "convergence"
+DEFAULT_RESOLUTIONS = (60, 100, 200)
+PAPER_SECTION, PAPER_FIGURE = "section IV", "Fig. 1"      # where the seed paper has it
+PAPER_RESOLUTIONS = (60, 100, 200)      # nx of the paper's three runs
+CLAIM_T_MAX = 4.0        # the claim: the largest tip change over t* <= CLAIM_T_MAX
+TIP_COLUMNS = ["y_spike_particles", "y_bubble_particles", "y_spike_interface",
+               "y_bubble_interface"]
+TIP_HEADER = ["spike (particles)", "bubble (particles)", "spike (interface)",
+              "bubble (interface)"]
+
+
+# ============================================================ members
+def plan(resolutions: Sequence[int] = DEFAULT_RESOLUTIONS, folder: Path | str = NAME,
+         t_end: float | None = None, times: Sequence[float] | None = None,
+         sets: Sequence[str] = ()) -> StudyRun:
+    res = sorted({int(n) for n in resolutions})
+    if len(res) < 2:
+        raise StudyError("--resolutions: give at least two different resolutions")
+    # The initial interface on the conforming layout (case.layout = columns): on the
+    # plain lattice the colour swap places the interface anywhere within dx/2 of the
+    # curve, depending on how the rows fall against the crest and the trough -- an O(dx)
+    # error of the initial data that is not monotone in dx (at 150 x 300 a row sits on
+    # the crest) and that the instability amplifies.  Measured, 60/100/150/200, largest
+    # tip change over t* <= 4: lattice 0.011, 0.026, 0.016; columns 0.020, 0.0083, 0.0033
+    # (div(mu grad v) release); columns, full viscous stress: 0.021, 0.012, 0.0025.
+    # `--set case.layout=lattice` reproduces the paper's colour swap.
+    ov = ([] if any(x.split("=", 1)[0].strip() == "case.layout" for x in sets)
+          else ["case.layout=columns"])
+    ov += list(sets) + ([f"time.t_end={t_end!r}"] if t_end is not None else [])
+    t_end_eff = load(None, ov, f"study {NAME}: ").time.t_end
+    times = sorted(set(float(t) for t in times)) if times else whole_times(t_end_eff)
+    if any(t <= 0 or t > t_end_eff + 1e-9 for t in times):
+        raise StudyError(f"--times must lie in (0, t_end = {t_end_eff:g}], got {times}")
+    ov.append(f"output.snapshot_times={yaml_list(times)}")
+    return build(NAME, folder, None, ov, [(f"nx={n}", {"resolution.nx": n}) for n in res],
+                 sources={f"nx={n}": f"embedded default, resolution.nx={n}" for n in res},
+                 options={"times": times})
+
+
+def plan_from_args(args, folder: Path) -> StudyRun:
+    times = parse_floats(args.times, "--times") if args.times else None
+    return plan(parse_resolutions(args.resolutions), folder, t_end=args.t_end, times=times,
+                sets=args.sets)
+
+
+def add_arguments(s) -> None:
+    s.add_argument("--resolutions", default=",".join(map(str, DEFAULT_RESOLUTIONS)),
+                   metavar="N,N,...",
+                   help=f"nx of the members (default {','.join(map(str, DEFAULT_RESOLUTIONS))})")
+    s.add_argument("--times", metavar="T,T,...",
+                   help="report times t* (default 1, 2, ... up to t_end)")
+
+
+# ============================================================ numbers
+def observed_order(diffs: list[float], hs: list[float]) -> float:
+    """Observed order p from three resolutions: |y1-y2| / |y2-y3| = (h1^p - h2^p)/(h2^p - h3^p)."""
+    from scipy.optimize import brentq
+
+    e12, e23 = diffs
+    h1, h2, h3 = hs
+    if not (e12 > 0 and e23 > 0 and e12 > e23):
+        return math.nan
+    target = e12 / e23
+
+    def f(p):
+        return (h1 ** p - h2 ** p) / (h2 ** p - h3 ** p) - target
+    try:
+        return float(brentq(f, 1e-3, 20.0))
+    except ValueError:
+        return math.nan
+
+
+def tip_positions(data: list[MemberData], times: list[float]) -> dict:
+    """(member name, t*) -> the four tips (TIP_COLUMNS), in m."""
+    tips = {}
+    for md in data:
+        for t in times:
+            ps, pb = particle_tips(md, t)
+            lines = interface_at(md, t)
+            is_, ib = interface.tips(lines) if lines is not None else (math.nan, math.nan)
+            tips[md.name, t] = dict(zip(TIP_COLUMNS, (ps, pb, is_, ib)))
+    return tips
+
+
+def tip_differences(data, times, tips, early) -> tuple[list[dict], list[dict]]:
+    """Rows |y(finer) - y(coarser)| per pair and time, each pair closed by its maximum
+    over ``early``; and those maxima alone."""
+    diff_rows, pair_max = [], []
+    for a, b in zip(data, data[1:]):
+        pair = f"{a.cfg.resolution.nx}->{b.cfg.resolution.nx}"
+        per_t = [{"pair": pair, "t_star": t,
+                  **{"d_" + c: abs(tips[b.name, t][c] - tips[a.name, t][c]) for c in TIP_COLUMNS}}
+                 for t in times]
+        mx = {"pair": pair, "t_star": f"max t*<={max(early):g}"}
+        for c in TIP_COLUMNS:
+            vals = [r["d_" + c] for r in per_t if r["t_star"] in early]
+            vals = [v for v in vals if math.isfinite(v)]
+            mx["d_" + c] = max(vals) if vals else math.nan
+        diff_rows += per_t + [mx]
+        pair_max.append(mx)
+    return diff_rows, pair_max
+
+
+def claim(data: list[MemberData], pair_max: list[dict], early: list[float]) -> dict:
+    """The convergence claim: the interface tips' largest change per pair over ``early``,
+    whether it decreases with refinement, and the observed order of the last three."""
+    vals = [max(m["d_y_spike_interface"], m["d_y_bubble_interface"]) for m in pair_max]
+    decreasing = all(b < a for a, b in zip(vals, vals[1:])) if len(vals) > 1 else None
+    order = math.nan
+    if len(data) >= 3 and len(vals) >= 2:
+        hs = [1.0 / md.cfg.resolution.nx for md in data[-3:]]
+        order = observed_order(vals[-2:], hs)
+    return {"measure": f"interface tips (min/max y of the {CONTOUR_LEVEL:g} contour)",
+            "max_over_t": max(early), "max_difference_per_pair": vals,
+            "pairs": [m["pair"] for m in pair_max], "decreasing": decreasing,
+            "observed_order": order}
+
+
+# ============================================================ the report
+def report(st: StudyRun, log=print) -> Path:
+    times = st.options["times"]
+    data = all_members(st)
+    tips = tip_positions(data, times)
+    tip_rows = [{"member": md.name, "nx": md.cfg.resolution.nx, "ny": md.cfg.derived().ny,
+                 "t_star": t, **tips[md.name, t]} for md in data for t in times]
+    output.write_csv(st.folder / "tips.csv", ["member", "nx", "ny", "t_star"] + TIP_COLUMNS,
+                     tip_rows)
+    early = [t for t in times if t <= CLAIM_T_MAX + 1e-9] or times
+    diff_rows, pair_max = tip_differences(data, times, tips, early)
+    output.write_csv(st.folder / "differences.csv",
+                     ["pair", "t_star"] + ["d_" + c for c in TIP_COLUMNS], diff_rows)
+    cl = claim(data, pair_max, early)
+    figs = {"overlay": _plot_overlay(st, data, times[-1]),
+            "tips": _plot_tips(st, data, times, tips)}
+    sec = _sections(st, data, times, tip_rows, diff_rows, cl, early, figs)
+    numbers = {"study": NAME, "resolutions": [md.cfg.resolution.nx for md in data],
+               "times": times, "tips": tip_rows, "differences": diff_rows, "claim": cl,
+               "members": members_json(st, data), "wall_s": st.wall_s}
+    c = st.base_cfg.case
+    path = write_report(st, f"Convergence study (Re = {c.reynolds:g}, rho2/rho1 = "
+                            f"{c.density_ratio:g})", sec, numbers)
+    log(f"study {NAME}: wrote {path}")
+    return path
+
+
+def _sections(st, data, times, tip_rows, diff_rows, cl, early, figs) -> list[str]:
+    base = st.base_cfg
+    nxs = [md.cfg.resolution.nx for md in data]
+    aspect = base.case.height / base.case.width
+    size = ", ".join(f"{n} x {round(aspect * n)}" for n in nxs)
+    paper = ", ".join(f"{n} x {round(aspect * n)}" for n in PAPER_RESOLUTIONS)
+    t_over = times[-1]
+    return [f"Study folder `{st.folder}`; the seed paper's benchmark ({PAPER_SECTION}, "
+            f"{PAPER_FIGURE}) at {size} particles (paper: {paper}).",
+            status_note(data),
+            "## Parameters\n\n" + parameter_table(base, "resolution.nx = "
+                                                  + ", ".join(map(str, nxs))),
+            members_section(st, data),
+            f"## Interfaces at t* = {t_over:g} (as the paper's {PAPER_FIGURE})\n\n"
+            f"![interfaces]({figs['overlay'].name})\n\nThe {CONTOUR_LEVEL:g} level of the smoothed "
+            f"colour "
+            f"(`rti_taichi/analysis/interface.py`: Shepard interpolation of the colour onto a "
+            f"grid of spacing dx/{GRID_REFINE}, the solver's kernel, wall mirrors; contour by "
+            f"contourpy), from each member's `interface_t{t_over:g}.csv`.",
+            f"## Tip positions\n\n![tips]({figs['tips'].name})\n\n"
+            f"Two measures of the tips (y in m above the bottom wall; H = {base.case.width:g} "
+            "m): *particles* -- the lowest heavy / highest light particle centre "
+            "(diagnostics.csv; moves in jumps of about dx, and sits inside its own phase); "
+            f"*interface* -- the lowest / highest point of the {CONTOUR_LEVEL:g} contour "
+            "(continuous). "
+            "**The convergence statement below uses the interface tips.** Table: `tips.csv`."
+            "\n\n" + md_table(["nx", "t*"] + TIP_HEADER,
+                              [[r["nx"], r["t_star"]] + [r[c] for c in TIP_COLUMNS]
+                               for r in tip_rows]),
+            "## Differences between successive resolutions\n\n"
+            f"|y(finer) - y(coarser)| in m, per time and the maximum over t* <= "
+            f"{max(early):g} (`differences.csv`).\n\n"
+            + md_table(["pair", "t*"] + TIP_HEADER,
+                       [[r["pair"], r["t_star"]] + [r["d_" + c] for c in TIP_COLUMNS]
+                        for r in diff_rows]),
+            "## Convergence\n\n" + convergence_sentence(cl, early)]
+
+
+def convergence_sentence(cl: dict, early: list[float]) -> str:
+    parts = [f"{p}: {fmt(v, 3)} m" for p, v in zip(cl["pairs"], cl["max_difference_per_pair"])]
+    s = (f"Largest change of an interface tip (spike or bubble) between successive "
+         f"resolutions over t* = {', '.join(f'{t:g}' for t in early)}: " + "; ".join(parts) + ".")
+    if cl["decreasing"] is True:
+        s += " The change decreases with refinement"
+        s += (f" (observed order {cl['observed_order']:.2f} from the last three resolutions)."
+              if math.isfinite(cl["observed_order"]) else ".")
+    elif cl["decreasing"] is False:
+        s += " The change does **not** decrease with refinement."
+    return s
+
+
+# ============================================================ figures
+def _plot_overlay(st: StudyRun, data: list[MemberData], t: float) -> Path:
+    c = st.base_cfg.case
+    fig = plotting.figure(figsize=(4.2, 7.6), dpi=130)
+    ax = fig.add_subplot(111)
+    for md, col in zip(data, plotting.colors(len(data))):
+        lines = interface_at(md, t)
+        d = md.cfg.derived()
+        label = f"{d.nx} x {d.ny}"
+        if not lines:
+            label += " (no data)"
+            ax.plot([], [], color=col, label=label)
+            continue
+        for j, seg in enumerate(lines):
+            ax.plot(seg[:, 0], seg[:, 1], color=col, lw=1.1, label=label if j == 0 else None)
+    ax.set_xlim(0, c.width)
+    ax.set_ylim(0, c.height)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"interface (C = {CONTOUR_LEVEL:g}) at t* = {t:g}", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return plotting.savefig(fig, st.folder / "interfaces.png")
+
+
+def _plot_tips(st, data, times, tips) -> Path:
+    fig = plotting.figure(figsize=(7, 4.2), dpi=120)
+    ax = fig.add_subplot(111)
+    for md, col in zip(data, plotting.colors(len(data))):
+        d = md.cfg.derived()
+        if md.rows:
+            ts = md.column("t_star")
+            ax.plot(ts, md.column("y_spike"), color=col, lw=0.8, alpha=0.7)
+            ax.plot(ts, md.column("y_bubble"), color=col, lw=0.8, alpha=0.7,
+                    label=f"{d.nx} x {d.ny}: particles (diagnostics)")
+        ax.plot(times, [tips[md.name, t]["y_spike_interface"] for t in times], "o",
+                color=col, ms=4, mfc="none")
+        ax.plot(times, [tips[md.name, t]["y_bubble_interface"] for t in times], "s",
+                color=col, ms=4, mfc="none", label=f"{d.nx} x {d.ny}: interface")
+    ax.set_xlabel(plotting.T_STAR_LABEL)
+    ax.set_ylabel("tip height y (m): bubble (upper), spike (lower)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return plotting.savefig(fig, st.folder / "tips.png")
+
+
+_DEFAULT = load_config()      # the embedded default case, for the help texts
+STUDY = Study(name=NAME, folder=NAME, render=None, has_nx=False,
+              summary=f"the benchmark (Re {_DEFAULT.case.reynolds:g}, ratio "
+                      f"{_DEFAULT.case.density_ratio:g}) at several resolutions",
+              add_arguments=add_arguments, plan=plan_from_args, report=report,
+              t_end_help=f"t* end (default {_DEFAULT.time.t_end:g})")

@@ -1,0 +1,272 @@
+"""``rti-taichi study he1999``: He, Chen & Zhang (1999) against its reference table.
+
+``configs/rti_he1999.yaml`` (At 0.5, Re 256, periodic sides): bubble and spike tips at
+the snapshot times against the table ``rti_taichi/analysis/data/he1999.csv``; one run at
+the case file's nx, or one per ``--resolutions`` nx (the finest gives the verdict and
+tips.csv, the report compares them with each other).  Outputs: ``he1999.png``,
+``tips.csv``, ``tips_by_resolution.csv``.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ...analysis import interface
+from ...io import output
+from . import plotting
+from .members import (CONTOUR_LEVEL, MemberData, crossings_at_x, interface_at, member_data,
+                      members_json, particle_tips, tip_abscissae)
+from .protocol import (Study, StudyError, StudyRun, build, config_path, load,
+                       parse_resolutions, source_name, write_report, yaml_list)
+from .report import fmt, md_table, members_section, parameter_table, status_note
+
+NAME = "he1999"
+BASE_CASE = "rti_he1999.yaml"
+REFERENCE = "He, Chen & Zhang (1999), J. Comput. Phys. 152, 642-663"
+TABLE_SOURCE = "Lethe's reference data"
+HE_H = 0.25       # m: the width H of the table's (Lethe's) domain
+HE_TABLE_HEIGHT = 1.0   # m: the height of the table's domain, 4 H
+# Issue 4 asks for "0.02 of the table (in units of the table's height)": the table's y is in
+# metres of its 1 m tall domain, so 0.02 of that height is 0.08 H.  The stricter reading,
+# 0.02 H, is reported next to it.
+HE_TOLERANCE_FRACTION = 0.02
+HE_TOLERANCE = HE_TOLERANCE_FRACTION * HE_TABLE_HEIGHT / HE_H    # in units of H
+HE_TOLERANCE_STRICT = 0.02                                       # in units of H
+RESOLUTION_TIMES = (1.0, 2.0, 3.0, 4.0)   # t* of the resolution table (and the last time)
+TIP_COLUMNS = ["t_star", "y_spike", "y_bubble", "he_y_spike", "he_y_bubble", "d_spike",
+               "d_bubble", "y_spike_contour_min", "y_bubble_contour_max",
+               "y_spike_particles", "y_bubble_particles"]
+
+
+# ============================================================ members
+def plan(folder: Path | str = NAME, nx=None, t_end=None, resolutions: Sequence[int] | None = None,
+         sets: Sequence[str] = ()) -> StudyRun:
+    """One run at nx (default the case file's), or one per nx of ``resolutions``."""
+    base_path = config_path(BASE_CASE)
+    ov = list(sets)
+    if nx is not None and resolutions:
+        raise StudyError("give --nx or --resolutions, not both")
+    if nx is not None:
+        ov.append(f"resolution.nx={int(nx)}")
+    cfg = load(base_path, ov)
+    if t_end is not None:  # keep the file's snapshot grid, cut at the new end
+        if not t_end > 0:
+            raise StudyError(f"--t-end must be > 0, got {t_end}")
+        snaps = [t for t in cfg.snapshot_times() if t < t_end - 1e-9]
+        ov += [f"time.t_end={float(t_end)!r}",
+               f"output.snapshot_times={yaml_list(snaps + [float(t_end)])}"]
+    nxs = sorted({int(n) for n in resolutions}) if resolutions else [cfg.resolution.nx]
+    members = [(f"nx={n}", {} if n == cfg.resolution.nx else {"resolution.nx": n})
+               for n in nxs]
+    return build(NAME, folder, base_path, ov, members,
+                 sources={name: source_name(base_path) for name, _ in members})
+
+
+def plan_from_args(args, folder: Path) -> StudyRun:
+    res = parse_resolutions(args.resolutions) if args.resolutions else None
+    return plan(folder, nx=args.nx, t_end=args.t_end, resolutions=res, sets=args.sets)
+
+
+def add_arguments(s) -> None:
+    s.add_argument("--resolutions", metavar="N,N,...",
+                   help="one run per nx, compared with the table and with each other "
+                        "(instead of --nx)")
+
+
+# ============================================================ numbers
+def comparison(md: MemberData) -> dict:
+    """Our tips (in units of H) at the snapshot times against the table interpolated
+    there, over the table's time range; the centreline interface tips are compared."""
+    from ...analysis.theory import load_he1999
+
+    t_he, yb_he, ys_he = load_he1999()
+    yb_he, ys_he = yb_he / HE_H, ys_he / HE_H
+    W = md.cfg.case.width
+    x_sp, x_bu = tip_abscissae(md.cfg)
+    rows = []
+    for t in md.cfg.snapshot_times():
+        lines = interface_at(md, t)
+        if lines is None:
+            continue
+        cs, cb = crossings_at_x(lines, x_sp), crossings_at_x(lines, x_bu)
+        gs, gb = interface.tips(lines)
+        ps, pb = particle_tips(md, t)
+        row = {"t_star": t, "y_spike": float(cs.min()) / W if cs.size else math.nan,
+               "y_bubble": float(cb.max()) / W if cb.size else math.nan,
+               "y_spike_contour_min": gs / W, "y_bubble_contour_max": gb / W,
+               "y_spike_particles": ps / W, "y_bubble_particles": pb / W}
+        inside = t_he[0] - 1e-9 <= t <= t_he[-1] + 1e-9
+        row["he_y_spike"] = float(np.interp(t, t_he, ys_he)) if inside else math.nan
+        row["he_y_bubble"] = float(np.interp(t, t_he, yb_he)) if inside else math.nan
+        row["d_spike"] = abs(row["y_spike"] - row["he_y_spike"])
+        row["d_bubble"] = abs(row["y_bubble"] - row["he_y_bubble"])
+        rows.append(row)
+    ok = [r for r in rows if math.isfinite(r["d_spike"]) and math.isfinite(r["d_bubble"])]
+    return {"rows": rows, "max_d_spike": max((r["d_spike"] for r in ok), default=math.nan),
+            "max_d_bubble": max((r["d_bubble"] for r in ok), default=math.nan),
+            "t_compared": [ok[0]["t_star"], ok[-1]["t_star"]] if ok else [],
+            "table_t_end": float(t_he[-1]), "tolerance": HE_TOLERANCE,
+            "tolerance_strict": HE_TOLERANCE_STRICT,
+            "x_spike": x_sp / W, "x_bubble": x_bu / W,
+            "table": {"t_star": t_he.tolist(), "y_bubble": yb_he.tolist(),
+                      "y_spike": ys_he.tolist()}}
+
+
+
+def verdict(worst: float, tol: float) -> str:
+    if not math.isfinite(worst):
+        return "not compared (no data)"
+    return "within" if worst <= tol else "**outside**"
+
+
+# ============================================================ the report
+def report(st: StudyRun, log=print) -> Path:
+    from ...analysis.theory import atwood
+
+    mds = sorted((member_data(st, m) for m in st.members), key=lambda m: m.cfg.resolution.nx)
+    cmps = [comparison(m) for m in mds]
+    cmp_ = cmps[-1]       # the finest resolution gives the verdict
+    output.write_csv(st.folder / "tips.csv", TIP_COLUMNS, cmp_["rows"])
+    fig = _plot(st, mds, cmps)
+    by_res = [{"nx": m.cfg.resolution.nx, **{k: r[k] for k in ("t_star", "y_spike", "y_bubble",
+                                                                "d_spike", "d_bubble")}}
+              for m, c in zip(mds, cmps) for r in c["rows"]]
+    output.write_csv(st.folder / "tips_by_resolution.csv",
+                     ["nx", "t_star", "y_spike", "y_bubble", "d_spike", "d_bubble"], by_res)
+    sec = _sections(st, mds, cmps, fig)
+    numbers = {"study": NAME, **{k: v for k, v in cmp_.items() if k != "table"},
+               "members": members_json(st, mds), "wall_s": st.wall_s,
+               "resolutions": [{"nx": m.cfg.resolution.nx, "max_d_spike": c["max_d_spike"],
+                                "max_d_bubble": c["max_d_bubble"]} for m, c in zip(mds, cmps)]}
+    d = st.base_cfg.derived()
+    path = write_report(st, f"He, Chen & Zhang (1999) benchmark (At = "
+                            f"{atwood(d.rho_heavy, d.rho_light):g}, Re = "
+                            f"{st.base_cfg.case.reynolds:g})", sec, numbers)
+    log(f"study {NAME}: spike {fmt(cmp_['max_d_spike'], 3)} H, bubble "
+        f"{fmt(cmp_['max_d_bubble'], 3)} H from the table; wrote {path}")
+    return path
+
+
+def _sections(st, mds, cmps, fig) -> list[str]:
+    from ...analysis.theory import _HE1999_CSV
+
+    cmp_, rows = cmps[-1], cmps[-1]["rows"]
+    worst = max(cmp_["max_d_spike"], cmp_["max_d_bubble"])
+    span = (f"{cmp_['t_compared'][0]:g}-{cmp_['t_compared'][1]:g}" if cmp_["t_compared"]
+            else "-")
+    table = "/".join(Path(_HE1999_CSV).parts[-4:])
+    sec = [f"Study folder `{st.folder}`; {REFERENCE}, as tabulated in `{table}` "
+           f"({TABLE_SOURCE}; the table's y divided by its H = {HE_H:g} m).",
+           status_note(mds[-1:]),
+           "## Parameters\n\n" + parameter_table(
+               st.base_cfg, "nothing (one run)" if len(mds) == 1 else
+               "resolution.nx = " + ", ".join(str(m.cfg.resolution.nx) for m in mds)),
+           members_section(st, mds, "Runs"),
+           f"## Tips against He et al.\n\n![he1999]({fig.name})\n\n"
+           f"Compared: the interface ({CONTOUR_LEVEL:g} contour) on the centrelines, spike = "
+           "its lowest "
+           f"crossing of x = {cmp_['x_spike']:g} H, bubble = its highest crossing of x = "
+           f"{cmp_['x_bubble']:g} H (the table's definition), at the snapshot times, against "
+           f"the table interpolated linearly there. Largest deviation: spike "
+           f"{fmt(cmp_['max_d_spike'], 3)} H, bubble {fmt(cmp_['max_d_bubble'], 3)} H over "
+           f"t* = {span} (table to t* = {cmp_['table_t_end']:g}): "
+           f"{verdict(worst, HE_TOLERANCE)} the tolerance {HE_TOLERANCE_FRACTION:g} of the "
+           f"table's height ({HE_TABLE_HEIGHT:g} m = {HE_TABLE_HEIGHT / HE_H:g} H, i.e. "
+           f"{HE_TOLERANCE:g} H); {verdict(worst, HE_TOLERANCE_STRICT)} the stricter "
+           f"{HE_TOLERANCE_STRICT:g} H.\n\n"
+           + md_table(["t*", "spike", "He spike", "deviation", "bubble", "He bubble", "deviation",
+                       "spike (particles)", "bubble (particles)"],
+                      [[r["t_star"], r["y_spike"], r["he_y_spike"], r["d_spike"],
+                        r["y_bubble"], r["he_y_bubble"], r["d_bubble"],
+                        r["y_spike_particles"], r["y_bubble_particles"]] for r in rows])]
+    if len(mds) > 1:
+        sec.append(resolution_section(mds, cmps))
+    return sec
+
+
+def resolution_section(mds, cmps) -> str:
+    """Tips per resolution at whole t*, and the largest change between successive ones."""
+    times = [t for t in RESOLUTION_TIMES if all(
+        any(abs(r["t_star"] - t) < 1e-9 for r in c["rows"]) for c in cmps)]
+    times.append(cmps[-1]["rows"][-1]["t_star"] if cmps[-1]["rows"] else math.nan)
+
+    def at(c, t, key):
+        hit = [r[key] for r in c["rows"] if abs(r["t_star"] - t) < 1e-9]
+        return hit[0] if hit else math.nan
+    head = ["nx"] + [f"spike / bubble, t* = {t:g}" for t in times] + ["max deviation spike",
+                                                                      "max deviation bubble"]
+    body = [[m.cfg.resolution.nx] + [f"{fmt(at(c, t, 'y_spike'))} / {fmt(at(c, t, 'y_bubble'))}"
+                                     for t in times] + [c["max_d_spike"], c["max_d_bubble"]]
+            for m, c in zip(mds, cmps)]
+    body.append(["He et al."] + [f"{fmt(at(cmps[-1], t, 'he_y_spike'))} / "
+                                 f"{fmt(at(cmps[-1], t, 'he_y_bubble'))}" for t in times]
+                + ["", ""])
+    steps = []
+    for (m0, c0), (m1, c1) in zip(zip(mds, cmps), zip(mds[1:], cmps[1:])):
+        d = [abs(at(c1, r["t_star"], k) - r[k]) for r in c0["rows"]
+             for k in ("y_spike", "y_bubble")]
+        d = [v for v in d if math.isfinite(v)]
+        steps.append(f"{m0.cfg.resolution.nx} -> {m1.cfg.resolution.nx}: "
+                     f"{fmt(max(d) if d else math.nan, 3)} H")
+    return ("## Resolution\n\nTips (y/H, centreline interface) per resolution; the largest "
+            "change of either tip over the compared times between successive resolutions: "
+            + ", ".join(steps) + ".\n\n" + md_table(head, body))
+
+
+# ============================================================ figures
+def _plot(st, mds, cmps) -> Path:
+    fig = plotting.figure(figsize=(6.5, 4.5), dpi=120)
+    ax = fig.add_subplot(111)
+    tab = cmps[-1]["table"]
+    ax.plot(tab["t_star"], tab["y_bubble"], "k^", ms=4, label="He et al. 1999: bubble")
+    ax.plot(tab["t_star"], tab["y_spike"], "kv", ms=4, label="He et al. 1999: spike")
+    md = mds[-1]
+    xs, xb = cmps[-1]["x_spike"], cmps[-1]["x_bubble"]
+    if md.rows and len(mds) == 1:
+        W = md.cfg.case.width
+        ts = md.column("t_star")
+        ax.plot(ts, md.column("y_bubble") / W, color="C0", lw=0.7, alpha=0.6,
+                label="particles (diagnostics)")
+        ax.plot(ts, md.column("y_spike") / W, color="C1", lw=0.7, alpha=0.6)
+    for i, (m, c) in enumerate(zip(mds, cmps)):
+        rows = c["rows"]
+        tt = [r["t_star"] for r in rows]
+        if len(mds) == 1:
+            ax.plot(tt, [r["y_bubble"] for r in rows], "o-", color="C0", ms=4,
+                    label=f"interface, x = {xb:g} H")
+            ax.plot(tt, [r["y_spike"] for r in rows], "o-", color="C1", ms=4,
+                    label=f"interface, x = {xs:g} H")
+        else:
+            d = m.cfg.derived()
+            ax.plot(tt, [r["y_bubble"] for r in rows], "o-", color=f"C{i}", ms=3,
+                    label=f"{d.nx} x {d.ny}: bubble (x = {xb:g} H), spike (x = {xs:g} H)")
+            ax.plot(tt, [r["y_spike"] for r in rows], "s-", color=f"C{i}", ms=3)
+    d = md.cfg.derived()
+    ax.set_xlabel(plotting.T_STAR_LABEL)
+    ax.set_ylabel("y / H")
+    ax.set_title(f"He et al. (1999) benchmark, {d.nx} x {d.ny} particles" if len(mds) == 1
+                 else "He et al. (1999) benchmark at " + ", ".join(
+                     str(m.cfg.resolution.nx) for m in mds) + " particles across", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return plotting.savefig(fig, st.folder / "he1999.png")
+
+
+def _summary() -> str:
+    """The --help line, from the case file (not analysis.theory: scipy, at start-up; a
+    damaged case file must not break the command line, only this study)."""
+    from ...config import ConfigError, load_config
+
+    try:
+        c = load_config(config_path(BASE_CASE)).case
+    except (ConfigError, OSError):
+        return "He, Chen & Zhang (1999); tips vs the reference table"
+    return (f"He, Chen & Zhang (1999): rho2/rho1 {c.density_ratio:g}, Re {c.reynolds:g}, "
+            f"{c.sides}; tips vs the reference table")
+
+
+STUDY = Study(name=NAME, folder=NAME, render=None, summary=_summary(),
+              add_arguments=add_arguments, plan=plan_from_args, report=report)

@@ -1,0 +1,274 @@
+"""What a study is, and how every study runs.
+
+A study (:class:`Study`) is a named set of runs -- its *members* -- built from a packaged
+case file and the command line (:meth:`Study.plan` gives a :class:`StudyRun`: a
+:class:`rti_taichi.app.sweep.Sweep` whose members are validated before anything runs),
+executed by the sweep machinery (:func:`run_members`: one ``rti-taichi run`` process per
+member, members already complete skipped, interrupted ones resumed), then reported
+(:meth:`Study.report`): the study's figures and tables, ``report.md`` and ``study.json``
+(:func:`write_report`; every number of the prose comes from the computed results, and
+study.json is strict JSON: a number that could not be computed is ``null``).
+
+:func:`execute` is that sequence for every study; the command line (:mod:`.command`)
+adds the options every study shares (:func:`add_common_arguments`) to each study's own.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import yaml
+
+from ...config import Config, ConfigError, flatten, load_config
+from ...io import output
+
+DEFAULT_ROOT = Path("renders") / "studies"
+
+
+class StudyError(ConfigError):
+    """A user error on the study command line (one line, exit code 2)."""
+
+    def __init__(self, message: str):
+        super().__init__("", message)
+
+
+@dataclass
+class StudyRun:
+    """One invocation of a study: its folder, base configuration and members."""
+    kind: str
+    folder: Path
+    base_cfg: Config
+    sweep: object                       # rti_taichi.app.sweep.Sweep
+    configs: dict                       # member name -> Config
+    sources: dict = field(default_factory=dict)   # member name -> where its config is from
+    options: dict = field(default_factory=dict)   # the study's own choices (report times)
+    returncode: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def members(self):
+        return self.sweep.members
+
+
+@dataclass(frozen=True)
+class Study:
+    """A study of the command line ``rti-taichi study NAME``.
+
+    ``plan(args, folder)`` builds the members from the parsed options (a StudyError for a
+    bad option, before anything runs); ``report(st, log)`` writes the figures, tables,
+    report.md and study.json from the members' outputs and returns report.md's path.
+    ``render``: True if the study needs every member's frames (a montage), None if the
+    ``--render`` option decides, False if it never renders."""
+    name: str
+    folder: str                          # default folder below DEFAULT_ROOT
+    summary: str                         # one line of ``rti-taichi study --help``
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    plan: Callable[[argparse.Namespace, Path], StudyRun]
+    report: Callable[..., Path]
+    render: bool | None = None
+    has_nx: bool = True                  # a --nx option
+    t_end_help: str = "t* end (default: the case file's)"
+
+
+# ============================================================ configuration helpers
+def config_path(name: str) -> Path:
+    """A packaged case file (:mod:`rti_taichi.config.packaged`): nothing depends on the
+    working folder."""
+    from ...config import packaged
+    try:
+        return packaged.path(name)
+    except KeyError:
+        raise StudyError(f"no packaged case {name!r} (rti-taichi cases lists them)") from None
+
+
+def source_name(path: Path) -> str:
+    """How a report names a packaged case file: as its link in ``configs/``."""
+    return f"configs/{Path(path).name}"
+
+
+
+
+def differences(base: dict, other: dict) -> dict:
+    """Dotted keys (and the values of ``other``) where two config mappings differ."""
+    fb, fo = flatten(base), flatten(other)
+    return {k: v for k, v in fo.items()
+            if k not in ("name", "output.dir") and fb.get(k, object()) != v}
+
+
+def yaml_list(values: Sequence[float]) -> str:
+    return json.dumps([float(v) for v in values])
+
+
+def whole_times(t_end: float, extra_end: bool = True) -> list[float]:
+    """t* = 1, 2, ... up to t_end, and t_end itself (so a short run has one time)."""
+    ts = [float(k) for k in range(1, int(math.floor(t_end + 1e-9)) + 1)]
+    if extra_end and (not ts or t_end - ts[-1] > 1e-9):
+        ts.append(float(t_end))
+    return ts
+
+
+def parse_floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise StudyError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise StudyError(f"{what}: give at least one value")
+    return vals
+
+
+def parse_resolutions(text: str, what: str = "--resolutions", minimum: int = 8) -> list[int]:
+    vals = parse_floats(text, what)
+    if any(r != int(r) or r < minimum for r in vals):
+        raise StudyError(f"{what}: integers >= {minimum}, got {text!r}")
+    return [int(r) for r in vals]
+
+
+FRAME_HEIGHT = 480     # px: the frames of a member that renders (the montage's panels)
+
+
+def common_overrides(base_path, sets, t_end=None, nx=None) -> list[str]:
+    """--set, --t-end and --nx as overrides of a case file, with snapshots at whole t*
+    (and at the end) and the frame height of the montages."""
+    ov = list(sets)
+    if t_end is not None:
+        ov.append(f"time.t_end={float(t_end)!r}")
+    if nx is not None:
+        ov.append(f"resolution.nx={int(nx)}")
+    cfg = load(base_path, ov)
+    ov.append(f"output.snapshot_times={yaml_list(whole_times(cfg.time.t_end))}")
+    ov.append(f"output.frame_height={FRAME_HEIGHT}")
+    return ov
+
+
+def load(base_path, overrides: list[str], what: str = "") -> Config:
+    """The configuration, a bad override as a StudyError."""
+    try:
+        return load_config(base_path, overrides=overrides)
+    except ConfigError as exc:
+        raise StudyError(f"{what}{exc}") from None
+
+
+def variant(st: StudyRun, **case) -> Config:
+    """The base configuration with some ``case`` keys changed (theory curves)."""
+    base = copy.deepcopy(st.sweep.base)
+    base["case"].update(case)
+    return load_config(data=base)
+
+
+# ============================================================ running the members
+def build(kind: str, folder, base_path, base_overrides: list[str],
+          members: list[tuple[str, dict]], sources: dict | None = None,
+          options: dict | None = None) -> StudyRun:
+    """The study as a :class:`rti_taichi.app.sweep.Sweep` (validated: a bad value is a
+    StudyError before anything runs)."""
+    from ..sweep import Member, Sweep
+
+    folder = Path(folder).absolute()
+    base_cfg = load(base_path, base_overrides, f"study {kind}: ")
+    base = base_cfg.to_dict()
+    base["output"]["dir"] = None
+    keys: list[str] = []
+    mems = []
+    for name, ov in members:
+        for k in ov:
+            if k not in keys:
+                keys.append(k)
+        mems.append(Member(name=name, overrides=dict(ov), run_dir=folder / name))
+    text = yaml.safe_dump({"study": kind, "base_config": str(base_path) if base_path else
+                           "(embedded default)", "base_overrides": list(base_overrides),
+                           "members": {n: ov for n, ov in members}}, sort_keys=False)
+    sw = Sweep(path=folder / "study.yaml", name=f"study-{kind}", folder=folder, base=base,
+               keys=keys, members=mems, text=text)
+    configs = {}
+    for m in mems:
+        try:
+            configs[m.name] = sw.member_config(m)
+        except ConfigError as exc:
+            raise StudyError(f"study {kind}: member {m.name}: {exc}") from None
+    return StudyRun(kind=kind, folder=folder, base_cfg=base_cfg, sweep=sw, configs=configs,
+                    sources=sources or {}, options=options or {})
+
+
+def _threads(threads: int | None) -> int | None:
+    if threads:
+        return int(threads)
+    from ...sph.runtime import threads_from_env
+    return threads_from_env()
+
+
+def run_members(st: StudyRun, workers: int = 1, threads: int | None = None,
+                render: bool = False, log=print) -> int:
+    from ..sweep import execute as execute_sweep
+
+    t0 = time.perf_counter()
+    code = execute_sweep(st.sweep, engine="local", workers=max(1, int(workers)),
+                         render=render, threads_per_run=_threads(threads),
+                         log=lambda msg, flush=True: log(msg))
+    st.returncode = code
+    st.wall_s = time.perf_counter() - t0
+    return code
+
+
+def dry_run(st: StudyRun, log=print) -> int:
+    from ..sweep import member_state
+
+    for m in st.members:
+        state, why = member_state(m.run_dir, st.configs[m.name].to_dict())
+        log(f"{m.name:<24s} {state:<8s} {m.run_dir}  ({st.sources.get(m.name, '')})")
+    log(f"{len(st.members)} member(s); study folder {st.folder}")
+    return 0
+
+
+def execute(study: Study, args: argparse.Namespace, log=print) -> int:
+    """Plan the study, then (unless ``--dry-run``) run its members and write its report;
+    the exit code is the sweep's (0: every member complete)."""
+    if args.workers < 1:
+        raise StudyError(f"--workers must be >= 1, got {args.workers}")
+    folder = Path(args.out) if args.out else DEFAULT_ROOT / study.folder
+    st = study.plan(args, folder)
+    if args.dry_run:
+        return dry_run(st, log)
+    render = study.render if study.render is not None else bool(getattr(args, "render", False))
+    code = run_members(st, args.workers, args.threads_per_run, render, log)
+    study.report(st, log)
+    return code
+
+
+# ============================================================ the outputs
+def write_report(st: StudyRun, title: str, sections: list[str], numbers: dict) -> Path:
+    """report.md (the title and the non-empty sections) and study.json (``numbers``,
+    strict JSON), in the study folder."""
+    from ...analysis.growth import write_json   # (scipy: not at the CLI's start-up)
+
+    text = f"# {title}\n\n" + "\n\n".join(s.strip() for s in sections if s) + "\n"
+    output.write_text(st.folder / "report.md", text)
+    write_json(st.folder / "study.json", numbers)
+    return st.folder / "report.md"
+
+
+def add_common_arguments(s: argparse.ArgumentParser, study: Study) -> None:
+    """The options every study has (--out, --t-end, --workers, ...)."""
+    s.add_argument("--out", "-o", metavar="DIR",
+                   help=f"study folder (default {DEFAULT_ROOT / study.folder})")
+    s.add_argument("--t-end", type=float, metavar="T", help=study.t_end_help)
+    if study.has_nx:
+        s.add_argument("--nx", type=int, metavar="N",
+                       help="particles across the width (default: the case file's)")
+    if study.render is None:
+        s.add_argument("--render", action="store_true", help="frames and video of every member")
+    s.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="members run at once (default %(default)s: each run uses Taichi threads)")
+    s.add_argument("--threads-per-run", type=int, metavar="T",
+                   help="Taichi threads per member (default: $RTI_TAICHI_THREADS, "
+                        "else cores // workers)")
+    s.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key of every member (as rti-taichi run --set)")
+    s.add_argument("--dry-run", action="store_true",
+                   help="list the members and their state, run nothing")

@@ -1,0 +1,90 @@
+"""Validation of a built :class:`Config`: the choices, the numeric bounds, the relations
+between keys and the resources; every failure one :class:`ConfigError` naming a key."""
+from __future__ import annotations
+
+from .bounds import (_BYTES_PER_PARTICLE, _MAX_PARTICLES, _check_bounds, _check_resources,
+                     resource_estimate)
+from .errors import ConfigError, _shown
+from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get
+
+
+def _choice(key: str, value, options=None) -> None:
+    options = CHOICES[key] if options is None else options
+    if value not in options:
+        raise ConfigError(key, f"must be one of {', '.join(options)}; got {_shown(value)}")
+
+
+def _check_choices(cfg: Config) -> None:
+    """Every choice key against its options (:data:`CHOICES`); a layout against the
+    kind's (:data:`LAYOUTS_OF_KIND`)."""
+    for key in CHOICES:
+        _choice(key, _get(cfg, key))
+    c = cfg.case
+    own = LAYOUTS_OF_KIND[c.kind]
+    if c.layout != "auto" and c.layout not in own:
+        of = " and ".join(k for k, layouts in LAYOUTS_OF_KIND.items() if c.layout in layouts)
+        raise ConfigError("case.layout", f"{c.layout} is a layout of the {of} case, not of "
+                                         f"kind {c.kind} (one of auto, {', '.join(own)})")
+
+
+def _check_physics(cfg: Config) -> list[str]:
+    """Keys that only make sense together; returns the warnings."""
+    c = cfg.case
+    warnings = []
+    if c.gravity == 0 and c.viscosity is None:
+        raise ConfigError("case.gravity", "g = 0 makes Re meaningless: set case.viscosity (Pa s)")
+    if c.bond is not None and c.sigma is None and c.gravity == 0:
+        raise ConfigError("case.bond", "with g = 0 a Bond number is meaningless: set case.sigma")
+    if c.density_ratio < 1 and c.kind == "rti":
+        warnings.append("case.density_ratio < 1: the heavy fluid is below, the interface is "
+                        "stable and nothing will grow")
+    return warnings
+
+
+def _check_geometry(cfg: Config, n_particles: int) -> list[str]:
+    """The particle count, the box against the lattice, the interface or the drop in
+    the box, the snapshot times in the run; returns the warnings."""
+    c, o = cfg.case, cfg.output
+    warnings = []
+    if n_particles > _MAX_PARTICLES:
+        raise ConfigError("resolution.nx", f"{n_particles} particles need about "
+                          f"{n_particles * _BYTES_PER_PARTICLE / 1e9:.0f} GB; the limit is "
+                          f"{_MAX_PARTICLES} particles")
+    cells = c.height / c.width * cfg.resolution.nx
+    if abs(cells - round(cells)) > 1e-9 * max(cells, 1.0):
+        raise ConfigError("case.height", f"height/width * nx = {cells:g} must be a whole number "
+                          "of particle rows (the lattice must fill the box)")
+    if c.bond is not None and c.sigma is None and c.density_ratio == 1:
+        warnings.append("case.bond with density_ratio 1: Bo = 0 * g H^2 / sigma gives no "
+                        "tension; set case.sigma")
+    if c.kind in ("rti", "stratified"):
+        lo = c.interface.mean - abs(c.interface.amplitude)
+        hi = c.interface.mean + abs(c.interface.amplitude)
+        if c.kind == "stratified":
+            lo = hi = c.interface.mean
+        if lo <= 0 or hi >= c.height:
+            mean_inside = 0 < c.interface.mean < c.height
+            raise ConfigError("case.interface.amplitude" if mean_inside else
+                              "case.interface.mean",
+                              f"the interface spans y in [{lo:g}, {hi:g}], outside the box "
+                              f"(0, {c.height:g})")
+    if c.kind == "droplet":
+        r = c.drop_radius * c.width
+        if not 0 < r < 0.5 * min(c.width, c.height):
+            raise ConfigError("case.drop_radius", f"the drop must fit in the box, got {c.drop_radius}")
+    for t in o.snapshot_times or []:
+        if t < 0 or t > cfg.time.t_end + 1e-12:
+            raise ConfigError("output.snapshot_times",
+                              f"{t:g} is outside [0, t_end = {cfg.time.t_end:g}]")
+    return warnings
+
+
+def validate(cfg: Config) -> list[str]:
+    """Raise ConfigError on invalid values; return a list of warnings."""
+    _check_choices(cfg)
+    _check_bounds(cfg)
+    warnings = _check_physics(cfg)
+    est = resource_estimate(cfg)
+    warnings += _check_geometry(cfg, est["particles"])
+    _check_resources(cfg, est)
+    return warnings

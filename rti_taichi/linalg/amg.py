@@ -1,0 +1,120 @@
+"""Smoothed-aggregation AMG for the PPE: the sparsified hierarchy and its V-cycle.
+
+Pure NumPy/SciPy/pyamg (no Taichi).  The matrix is the PPE's: symmetric, an M-matrix
+whose null space is the constants (every wall a Neumann wall).  Each departure from
+pyamg's defaults below is documented with the measurement that justified it; the unit
+tests in ``tests/test_pressure.py`` check that the V-cycle is pyamg's operator.
+"""
+import numpy as np
+import pyamg
+import scipy.sparse as sp
+from pyamg import amg_core
+
+# The SPH Laplacian couples each particle to ~28 neighbours (support 3h), most of them
+# weakly.  Built on that stencil, smoothed aggregation forms huge aggregates (20000 ->
+# 621 unknowns at 100x200) and its V-cycle spends its time smoothing 28 entries a row.
+# The hierarchy is therefore built on a sparsified copy -- couplings weaker than
+# SPARSIFY_TOL min(a_ii, a_jj) dropped and lumped onto the diagonal, which keeps the
+# matrix symmetric with zero row sums (the same null space) -- while CG iterates with the
+# full matrix, so the solution is unchanged.  Measured at 100x200, tolerance 1e-6:
+# 13 iterations, 56 ms on the full stencil; 6 iterations, 35 ms on the sparsified one
+# (8.9 entries a row).
+SPARSIFY_TOL = 0.05
+
+# pyamg's default smoother for SA is a symmetric Gauss-Seidel sweep (forward then
+# backward) before and after the coarse correction: four sweeps a level.  A forward
+# sweep before and a backward one after keeps the V-cycle symmetric (the adjoint of the
+# pre-smoother is the post-smoother), which is all CG needs, with half the sweeps.
+# Measured on a 100x200 PPE (benchmark case, t* = 3): 15 iterations instead of 13,
+# V-cycle 1.6 instead of 2.8 ms; over a 60x120 run to t* = 5, Krylov time 6.9 vs 9.4 s.
+SMOOTHERS = dict(presmoother=("gauss_seidel", {"sweep": "forward"}),
+                 postsmoother=("gauss_seidel", {"sweep": "backward"}))
+
+
+def sparsified(a: sp.csr_matrix, tol: float) -> sp.csr_matrix:
+    d = a.diagonal()
+    rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+    # relative to the smaller of the two diagonals (symmetric): across a density jump the
+    # light row's coupling to a heavy neighbour is small next to its own diagonal but
+    # dominant in the heavy row, and dropping it would cut the phases apart
+    keep = (np.abs(a.data) >= tol * np.minimum(d[rows], d[a.indices])) | (a.indices == rows)
+    # copies of the index arrays: eliminate_zeros() compacts them in place, and `a` (the
+    # matrix kept for checkpoints) must not change
+    f = sp.csr_matrix((np.where(keep, a.data, 0.0), a.indices.copy(), a.indptr.copy()),
+                      shape=a.shape)
+    f.eliminate_zeros()
+    f = (f - sp.diags(np.asarray(f.sum(axis=1)).ravel())).tocsr()
+    f.sort_indices()
+    return f
+
+
+class VCycle:
+    """One V-cycle of a pyamg smoothed-aggregation hierarchy built with
+    :data:`SMOOTHERS`, less its constant component: ``M @ r``.
+
+    The operator is the one pyamg's ``MultilevelSolver.aspreconditioner`` applies (same
+    smoothers, transfer operators and coarse solver), written out because pyamg's wraps
+    it in a stand-alone solve that computes two extra residual norms (two sparse
+    mat-vecs per application, about a third of the cycle on the finest level), calls
+    each smoother through a wrapper that re-validates its arguments (~10 us a call, 8
+    calls a cycle) and keeps the coarse levels in BSR format with 1x1 blocks, slower
+    than CSR for the same numbers.  Here the Gauss-Seidel sweeps call pyamg's compiled
+    kernel directly on CSR arrays converted once per hierarchy.
+
+    The constant is removed because A's null space is the constants, and a search
+    direction with a constant part makes p.Ap round to a tiny negative number, which CG
+    reads as an indefinite matrix."""
+
+    def __init__(self, hierarchy):
+        self.levels = []
+        for lvl in hierarchy.levels[:-1]:
+            a = sp.csr_matrix(lvl.A)
+            a.sort_indices()
+            self.levels.append((a, a.indptr, a.indices, a.data, a.shape[0],
+                                sp.csr_matrix(lvl.R), sp.csr_matrix(lvl.P)))
+        self.coarse_a = hierarchy.levels[-1].A
+        self.coarse_solver = hierarchy.coarse_solver
+        self.n = hierarchy.levels[0].A.shape[0]
+
+    def _cycle(self, k: int, b: np.ndarray) -> np.ndarray:
+        if k == len(self.levels):
+            return np.asarray(self.coarse_solver(self.coarse_a, b)).ravel()
+        a, ap, aj, ax, n, r, p = self.levels[k]
+        x = np.zeros_like(b)
+        amg_core.gauss_seidel(ap, aj, ax, x, b, 0, n, 1)          # forward sweep
+        x += p @ self._cycle(k + 1, r @ (b - a @ x))
+        amg_core.gauss_seidel(ap, aj, ax, x, b, n - 1, -1, -1)    # backward sweep
+        return x
+
+    def __matmul__(self, r: np.ndarray) -> np.ndarray:
+        z = self._cycle(0, np.ascontiguousarray(r, dtype=np.float64).ravel())
+        z -= z.mean()
+        return z
+
+    __call__ = __matmul__
+
+# pyamg's max_coarse (its default: 10): levels stop coarsening at this many unknowns,
+# which pyamg's coarse solver then solves directly.
+MAX_COARSE = 200
+# The seed of pyamg's setup (see build_hierarchy).  Any fixed value makes the hierarchy
+# reproducible; another value gives other rounding, hence not bit-identical runs.
+SETUP_SEED = 20240607
+
+
+def build_hierarchy(a: sp.csr_matrix, sparsify: bool = True):
+    """The smoothed-aggregation hierarchy of ``a`` (built on its sparsified proxy unless
+    ``sparsify`` is False), with :data:`SMOOTHERS`; a function of the matrix alone."""
+    # pyamg's setup estimates spectral radii (prolongation smoother weights) from a
+    # start vector drawn from NumPy's *global* RNG (pyamg.util.linalg
+    # .approximate_spectral_radius): unseeded, two identical runs -- or a resumed run
+    # and the uninterrupted one -- would get slightly different preconditioners and
+    # PPE solutions (~1e-14 differences in x after one step).  A fixed seed makes the
+    # hierarchy a function of the matrix alone; the caller's RNG state is restored.
+    saved = np.random.get_state()
+    np.random.seed(SETUP_SEED)
+    try:
+        proxy = sparsified(a, SPARSIFY_TOL) if sparsify else a
+        return pyamg.smoothed_aggregation_solver(proxy, symmetry="symmetric",
+                                                 max_coarse=MAX_COARSE, **SMOOTHERS)
+    finally:
+        np.random.set_state(saved)
