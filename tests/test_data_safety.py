@@ -615,3 +615,16 @@ def test_a_sweep_of_billions_of_members_is_refused_at_once(tmp_path):
     t0 = time.perf_counter()
     one_line_error(rti("sweep", f, "--dry-run", cwd=tmp_path), 2, "members")
     assert time.perf_counter() - t0 < 20
+
+
+def test_demo_with_a_bad_thread_count_leaves_no_folder(tmp_path):
+    res = rti("demo", "--out", tmp_path / "d", "--quiet", env={"RTI_TAICHI_THREADS": "0"})
+    one_line_error(res, 2, "RTI_TAICHI_THREADS")
+    assert not (tmp_path / "d").exists()
+
+
+def test_render_refuses_an_absurd_frame_rate(tmp_path, tiny_run):
+    for fps in ("inf", "1e-300", "nan"):
+        one_line_error(rti("render", tiny_run, "--fps", fps, "--out", tmp_path / "r"), 2,
+                       "--fps")
+    assert not (tmp_path / "r").exists()

@@ -301,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:
         return _fail("out of memory (lower resolution.nx or output.frame_height; "
                      "--dry-run shows the estimate)", EXIT_ENVIRONMENT)
+    except KeyboardInterrupt:  # (a run handles its own signals; this is any other command)
+        print("rti-taichi: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -106,8 +106,11 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
     from .runner import Run, prepare_folder
     from ..sph.runtime import init_taichi
 
-    t0 = time.perf_counter()
     from ..io.runfolder import RunFolderError, resolve
+    from ..sph.runtime import threads_from_env
+
+    t0 = time.perf_counter()
+    threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
 
     out = Path(out).expanduser()
     if out.is_dir() and any(out.iterdir()) and not (overwrite or _is_demo_folder(out)):

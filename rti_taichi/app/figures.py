@@ -49,6 +49,8 @@ from ..io.output import DataError
 
 from ..config import CHOICES  # noqa: E402
 
+# a video's frame rate: below 0.1 a frame lasts 10 s, above 120 players drop frames
+MIN_FPS, MAX_FPS = 0.1, 120.0
 FIELDS = CHOICES["output.right_field"]   # (the one option list: config/schema.py)
 
 # Image height bounds (px) of a re-render or a figure panel: the run's own
@@ -498,8 +500,8 @@ def cmd_render(args) -> int:
             if len(vr) != 2 or not vr[1] > vr[0]:
                 raise RunDataError(f"--range: expected LO,HI with HI > LO, "
                                    f"got {args.value_range!r}")
-        if not args.fps > 0:
-            raise RunDataError(f"--fps must be > 0, got {args.fps}")
+        if not MIN_FPS <= args.fps <= MAX_FPS:
+            raise RunDataError(f"--fps must be in [{MIN_FPS:g}, {MAX_FPS:g}], got {args.fps}")
         if args.height is not None:
             check_image_height(args.height, "--height")
         if not Path(args.run_dir).is_dir():
