@@ -386,20 +386,27 @@ def test_8_demo_into_a_foreign_folder(tmp_path):
 
 
 def test_8_two_overwrites_at_the_same_instant(tmp_path, tiny_run):
+    """Six --overwrite runs of one folder started together: one runs, the others stop
+    with "in use", none with a traceback.  The folder holds 2000 more files of ours, so
+    that deleting it takes long enough for the old release's race (a lock check, then
+    an rmtree without the lock) to show."""
     run = copy_run(tiny_run, tmp_path / "run")
+    for k in range(2000):
+        output.write_text(run / "frames" / f"extra_{k:04d}.txt", "ours\n")
     env = dict(os.environ, RTI_TAICHI_THREADS="1")
     cmd = [sys.executable, "-m", "rti_taichi", "run", *TINY, "--no-render", "-o", str(run),
            "--overwrite"]
     procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for _ in range(2)]
+                              text=True) for _ in range(6)]
     results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
-    codes = sorted(c for c, _ in results)
     for c, err in results:
         assert "Traceback" not in err, err
+        assert c in (0, 2), (c, err)
         if c == 2:
             assert "in use" in err, err
-    assert codes in ([0, 0], [0, 2]), results
+    assert any(c == 0 for c, _ in results), results
     assert json.loads((run / "summary.json").read_text())["status"] == "completed"
+    assert not list((run / "frames").glob("extra_*.txt"))
 
 
 # ----------------------------------------------------------------------- 9. smaller
