@@ -635,3 +635,9 @@ def test_render_refuses_an_absurd_frame_rate(tmp_path, tiny_run):
         one_line_error(rti("render", tiny_run, "--fps", fps, "--out", tmp_path / "r"), 2,
                        "--fps")
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("value", ["16,inf", "nan", "16,-inf"])
+def test_study_refuses_non_finite_resolutions(tmp_path, value):
+    one_line_error(rti("study", "convergence", "--resolutions", value, "--dry-run",
+                       cwd=tmp_path), 2, "--resolutions")

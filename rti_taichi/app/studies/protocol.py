@@ -120,6 +120,8 @@ def parse_floats(text: str, what: str) -> list[float]:
         raise StudyError(f"{what}: expected comma-separated numbers, got {text!r}") from None
     if not vals:
         raise StudyError(f"{what}: give at least one value")
+    if not all(math.isfinite(v) for v in vals):
+        raise StudyError(f"{what}: every value must be finite, got {text!r:.80}")
     return vals
 
 
