@@ -641,3 +641,16 @@ def test_render_refuses_an_absurd_frame_rate(tmp_path, tiny_run):
 def test_study_refuses_non_finite_resolutions(tmp_path, value):
     one_line_error(rti("study", "convergence", "--resolutions", value, "--dry-run",
                        cwd=tmp_path), 2, "--resolutions")
+
+
+def test_resume_after_editing_a_time_key_in_config_yaml(tmp_path, tiny_run):
+    """config.yaml is the run's input: a time key edited there (not with --set) is
+    taken, and the file is rewritten as the resolved configuration."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    text = (run / "config.yaml").read_text()
+    assert "t_end: 0.2" in text
+    (run / "config.yaml").write_text(text.replace("t_end: 0.2", "t_end: 0.3"))
+    res = rti("run", "--resume", run)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((run / "summary.json").read_text())["t_star_end"] == pytest.approx(0.3)
+    assert output.is_own(run / "config.yaml")

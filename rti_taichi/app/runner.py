@@ -315,7 +315,11 @@ class Run:
             self.frame_index = state["frame_index"]
             self.log(f"resuming from {ckpt.name} at t* = {sim.t_star:.4f} (step {sim.step_count})")
         # (re)written on resume too: a resume with --set overrides (a later t_end, another
-        # dt) must be continued with the same overrides by the next --resume
+        # dt) must be continued with the same overrides by the next --resume.  A user
+        # may have edited config.yaml (a time or output key): the run read it as its
+        # configuration, and what it writes holds every value of it, so it is adopted
+        if self.resume:
+            output.adopt(self.run_dir / "config.yaml")
         output.write_text(self.run_dir / "config.yaml", cfg.to_yaml())
         self.renderer = self._make_renderer(sim)
         self.writer = BackgroundWriter()
