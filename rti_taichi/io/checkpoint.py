@@ -98,9 +98,10 @@ def save(folder: Path, state: dict, config: dict) -> Path:
         data, indices, indptr, shape = ppe["matrix"]
         arrays.update(ppe_data=data, ppe_indices=indices, ppe_indptr=indptr)
         ppe_meta["shape"] = [int(shape[0]), int(shape[1])]
-    npz = output.save_npz(stem.with_suffix(".npz"), **arrays)
+    data = output.npz_bytes(**arrays)   # hashed here, not read back from the disk
+    npz = output.atomic_write_bytes(stem.with_suffix(".npz"), data)
     meta = {"format": FORMAT, "version": VERSION, "program": output.PROGRAM,
-            "npz": npz.name, "npz_sha256": hashlib.sha256(npz.read_bytes()).hexdigest(),
+            "npz": npz.name, "npz_sha256": hashlib.sha256(data).hexdigest(),
             "n_particles": int(len(state["x"])), "step": step, "t": float(state["t"]),
             "max_speed": float(state["max_speed"]), "max_acc": float(state["max_acc"]),
             "ppe_failures": int(state["ppe_failures"]), "ppe": ppe_meta,

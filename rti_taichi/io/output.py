@@ -186,28 +186,37 @@ def tmp_path(path) -> Path:
     return Path(tmp)
 
 
-def commit(tmp, path, replace_foreign: bool = False) -> Path:
-    """Record ``tmp`` (complete, flushed) under the name ``path``, then rename it there.
-    An existing ``path`` that this program did not write is not replaced (DataError),
-    unless ``replace_foreign`` (a user's explicit --overwrite of a named output)."""
+def _check_target(path, replace_foreign: bool) -> None:
+    """The checks before a write lands on ``path``: not through a link inside its run
+    folder, and not over a file this program did not write (unless ``replace_foreign``,
+    a user's explicit --overwrite of a named output)."""
     inside_own_folder(path)
     if not replace_foreign:
-        try:
-            refuse_foreign(path)
-        except DataError:
-            os.unlink(tmp)
-            raise
+        refuse_foreign(path)
+
+
+def _rename_recorded(tmp, path) -> Path:
     os.chmod(tmp, _MODE)
     record(path, os.stat(tmp))
     os.replace(tmp, path)
     return Path(path)
 
 
+def commit(tmp, path, replace_foreign: bool = False) -> Path:
+    """Record ``tmp`` (complete, flushed, written by another writer such as ffmpeg)
+    under the name ``path``, then rename it there (DataError, and ``tmp`` removed, if
+    :func:`_check_target` refuses ``path``)."""
+    try:
+        _check_target(path, replace_foreign)
+    except DataError:
+        os.unlink(tmp)
+        raise
+    return _rename_recorded(tmp, path)
+
+
 def atomic_write_bytes(path, data: bytes, replace_foreign: bool = False) -> Path:
     path = Path(path)
-    inside_own_folder(path)
-    if not replace_foreign:
-        refuse_foreign(path)
+    _check_target(path, replace_foreign)   # before anything is written
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=TMP_PREFIX, suffix="-" + path.name)
     try:
@@ -215,16 +224,13 @@ def atomic_write_bytes(path, data: bytes, replace_foreign: bool = False) -> Path
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        return commit(tmp, path, replace_foreign)
+        return _rename_recorded(tmp, path)
     except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
         if isinstance(exc, OSError) and exc.filename is None:  # (a write on an fd)
             raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
-
-
-_atomic_write_bytes = atomic_write_bytes   # (older name, used across the package)
 
 
 def write_text(path, text: str) -> Path:
@@ -244,10 +250,15 @@ def write_json(path, obj) -> Path:
                                        default=_json_default) + "\n")
 
 
-def save_npz(path, **arrays) -> Path:
+def npz_bytes(**arrays) -> bytes:
+    """The bytes of an .npz of ``arrays`` (uncompressed, as np.savez)."""
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    return atomic_write_bytes(Path(path), buf.getvalue())
+    return buf.getvalue()
+
+
+def save_npz(path, **arrays) -> Path:
+    return atomic_write_bytes(Path(path), npz_bytes(**arrays))
 
 
 def save_figure(fig, path, **savefig_kwargs) -> Path:

@@ -27,15 +27,13 @@ import yaml
 
 from ...config import Config, ConfigError, flatten, load_config
 from ...io import output
+from ..sweep.members import SweepError
 
 DEFAULT_ROOT = Path("renders") / "studies"
 
 
-class StudyError(ConfigError):
+class StudyError(SweepError):
     """A user error on the study command line (one line, exit code 2)."""
-
-    def __init__(self, message: str):
-        super().__init__("", message)
 
 
 @dataclass
