@@ -7,10 +7,17 @@ t* and the video included, as a user would run it), so peak memory and start-up 
 run.  Prints a table and writes benchmarks/results/<date>.json with particles, steps,
 mean dt and its limits, wall time, particle-steps/s, the per-phase breakdown, peak RSS,
 PPE iterations per step and the threads used.
+
+--peer gerris (issue 16) then runs the grid VOF solver Gerris on the same benchmark
+(benchmarks/peers/gerris/V_L6.gfs, or --gerris-input FILE), after the rti-taichi runs and
+never at the same time, and prints the wall-time ratios (process to process, and
+rti-taichi's loop alone), the load average around each run and the largest spike-tip
+difference over t* = 1..4; the JSON keeps both solvers' results (see peer_gerris.py).
 """
 from __future__ import annotations
 
 import argparse
+import csv
 import datetime as _dt
 import json
 import os
@@ -22,6 +29,15 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import peer_gerris  # noqa: E402  (benchmarks/ is not a package)
+
+
+def spike_tips(diagnostics: Path) -> dict:
+    """y_spike (m above the bottom wall) at t* = 1..4 from a run's diagnostics.csv."""
+    with open(diagnostics, newline="") as f:
+        series = [(float(r["t_star"]), float(r["y_spike"])) for r in csv.DictReader(f)]
+    return peer_gerris.tips_at(series)
 
 
 def run_case(nx: int, t_end: float, render: bool, extra: list[str]) -> dict:
@@ -34,13 +50,16 @@ def run_case(nx: int, t_end: float, render: bool, extra: list[str]) -> dict:
         for e in extra:
             cmd += ["--set", e]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        load_before = os.getloadavg()
         t0 = time.perf_counter()
         res = subprocess.run(cmd, capture_output=True, text=True)
         wall_total = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        load_after = os.getloadavg()
         if res.returncode != 0:
             raise SystemExit(f"run nx={nx} failed ({res.returncode}):\n{res.stderr[-2000:]}")
         summary = json.loads((out / "summary.json").read_text())
+        tips = spike_tips(out / "diagnostics.csv")  # before the folder goes
     timers = summary["timers_s"]
     steps = summary["steps_this_session"]
     return {
@@ -55,6 +74,9 @@ def run_case(nx: int, t_end: float, render: bool, extra: list[str]) -> dict:
         "peak_rss_mb": round(after.ru_maxrss / 1024, 1),
         "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 2),
         "status": summary["status"],
+        "load_before": [round(v, 2) for v in load_before],
+        "load_after": [round(v, 2) for v in load_after],
+        "spike_tip_y": tips,
     }
 
 
@@ -68,6 +90,34 @@ def startup_time() -> float:
         return time.perf_counter() - t0
 
 
+def print_peer(rows: list[dict], g: dict) -> None:
+    """Gerris's run and its comparison with each rti-taichi run."""
+    print(f"peer Gerris ({g['version'] or 'version unknown'}), "
+          f"`{g.get('command', g['executable'])}` serial, run after the rti-taichi runs:")
+    if g["status"] != "ok":
+        print(f"  Gerris failed: {g['error']}")
+        return
+    lb, la = g["load_before"][0], g["load_after"][0]
+    cells = (f", cells mean {g['cells_mean']} max {g['cells_max']}"
+             if "cells_mean" in g else "")
+    print(f"  Gerris wall {g['wall_process_s']:.1f} s (process; CPU in time steps "
+          f"{g.get('timestep_cpu_s', float('nan')):.1f} s), steps {g.get('steps', '?')}"
+          f"{cells}, RSS {g['peak_rss_mb']:.0f} MB, load {lb:.2f} -> {la:.2f}")
+    for r in rows:
+        d, at = peer_gerris.max_tip_difference(r["spike_tip_y"], g["spike_tip_y"])
+        tip = f"{d:.3f} H (t* {at})" if d is not None else "n/a"
+        print(f"  nx={r['nx']}: rti-taichi/Gerris wall {r['wall_process_s']:.1f}/"
+              f"{g['wall_process_s']:.1f} s = {r['wall_process_s'] / g['wall_process_s']:.2f}"
+              f" (loop only {r['wall_loop_s']:.1f}/{g['wall_process_s']:.1f} s = "
+              f"{r['wall_loop_s'] / g['wall_process_s']:.2f}); load {r['load_before'][0]:.2f}"
+              f" -> {r['load_after'][0]:.2f}; max |y_spike diff| t* 1-4: {tip}")
+    def fmt(tips: dict) -> str:
+        return " ".join("-" if v is None else f"{v:.3f}" for v in tips.values())
+
+    print(f"  y_spike at t* {' '.join(g['spike_tip_y'])}: Gerris {fmt(g['spike_tip_y'])}; "
+          + "; ".join(f"nx={r['nx']} {fmt(r['spike_tip_y'])}" for r in rows))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolutions", default="60,100", help="comma list of nx (60,100,200)")
@@ -75,11 +125,24 @@ def main() -> None:
     ap.add_argument("--no-render", action="store_true")
     ap.add_argument("--set", dest="extra", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--label", default="")
+    ap.add_argument("--peer", choices=["gerris"], default=None,
+                    help="also run this solver on the benchmark, after the rti-taichi runs")
+    ap.add_argument("--gerris-input", type=Path, default=peer_gerris.DEFAULT_INPUT,
+                    metavar="FILE", help="Gerris input for --peer gerris "
+                    "(default benchmarks/peers/gerris/V_L6.gfs)")
     args = ap.parse_args()
+    gerris = None
+    if args.peer == "gerris":
+        gerris = peer_gerris.find_gerris()  # says so in one line if it is not installed
+        if gerris and not args.gerris_input.is_file():
+            raise SystemExit(f"--gerris-input {args.gerris_input}: no such file")
     startup_time()  # warm the offline cache
     startup = startup_time()
     rows = [run_case(int(n), args.t_end, not args.no_render, args.extra)
             for n in args.resolutions.split(",")]
+    peer = None
+    if gerris:  # after the rti-taichi runs, never at the same time
+        peer = peer_gerris.run_gerris(gerris, args.gerris_input, t_end=args.t_end)
     load = os.getloadavg()
     threads = os.environ.get("RTI_TAICHI_THREADS") or str(os.cpu_count())
     print(f"start-up (import, ti.init, warm-cache compile, one output step): {startup:.2f} s")
@@ -94,10 +157,12 @@ def main() -> None:
               f"{r['mean_dt_star']:>8.2e} {r['wall_loop_s']:>7.1f} "
               f"{r['particle_steps_per_s']:>10.3g} {r['ppe_iterations_per_step']:>6.1f} "
               f"{r['peak_rss_mb']:>7.0f}  {share}")
+    if peer:
+        print_peer(rows, peer)
     result = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "label": args.label,
               "load_average": load, "threads": threads, "startup_s": round(startup, 2),
               "t_end": args.t_end, "render": not args.no_render, "extra": args.extra,
-              "runs": rows}
+              "runs": rows, "peer": peer}
     stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S")
     path = HERE / "results" / f"{stamp}{'_' + args.label if args.label else ''}.json"
     path.write_text(json.dumps(result, indent=2) + "\n")

@@ -198,7 +198,7 @@ def test_json_ready_is_strict():
 
     import numpy as np
 
-    from rti_taichi.analysis.growth import json_ready
+    from rti_taichi.io.output import json_ready
 
     obj = {"a": math.nan, "b": [1.0, math.inf, np.float64(-math.inf)], "c": np.float32(2.5),
            "d": np.array([1, 2]), "e": (np.int64(3), None, "x"), "f": True}

@@ -238,7 +238,7 @@ def test_a_run_folder_in_use_is_refused(tmp_path, reference):
     """While a run holds its folder (the flock of its lock file), a second run may neither
     overwrite nor resume it, and nothing in it is touched; the lock goes with the
     process that held it."""
-    from rti_taichi.app.runner import lock_folder
+    from rti_taichi.io.runfolder import lock_folder
 
     busy = tmp_path / "busy"
     shutil.copytree(reference, busy)
@@ -437,7 +437,8 @@ def test_output_failure_ends_the_run_as_failed_without_a_later_checkpoint(tmp_pa
     disk) stops the run with the error, status ``failed`` naming it, diagnostics.csv
     written, and no checkpoint newer than the lost frame."""
     from rti_taichi.io import video
-    from rti_taichi.app.runner import Run, prepare_folder
+    from rti_taichi.app.runner import Run
+    from rti_taichi.io.runfolder import prepare_folder
 
     calls = []
     real = video.save_png

@@ -9,6 +9,8 @@ quotes them), so that a change which makes a claim false fails here.
 import numpy as np
 import pytest
 
+from rti_taichi.config import load_config
+from rti_taichi.isph.diagnostics import laplace
 from tests.helpers import make_sim
 
 DROP = ["case.kind=droplet", "case.gravity=0", "case.height=1.0", "case.sigma=1.0",
@@ -55,27 +57,38 @@ def test_curvature_of_a_circle():
 
 
 def _laplace(sim, t_end):
-    radius = sim.cfg.case.drop_radius * sim.width
     peak_late = 0.0
     while sim.t < t_end - 1e-12:
         sim.step(t_end)
         if sim.t > 0.5 * t_end:
             peak_late = max(peak_late, sim.max_speed)
-    a = sim.fluid_arrays()
-    heavy = a["phase"] == 1
-    cx, cy = a["x"][heavy].mean(), a["y"][heavy].mean()  # follow the drop if it drifts
-    r = np.hypot(a["x"] - cx, a["y"] - cy)
-    reach = 3 * sim.h
-    jump = a["p"][r < radius - reach].mean() - a["p"][r > radius + reach].mean()
-    return jump, peak_late, sim.max_speed
+    lap = laplace(sim.fluid_arrays(), sim.cfg.case.drop_radius * sim.width, sim.h,
+                  sim.d.sigma)
+    return lap["jump_pa"], peak_late, sim.max_speed
+
+
+def test_droplet_kind_alone_is_the_static_drop():
+    """``case.kind=droplet`` and nothing else is the set-up validated here (KIND_DEFAULTS);
+    a key the user sets wins, and bond (reynolds) keeps sigma (viscosity) unset."""
+    alone = load_config(overrides=["case.kind=droplet"])
+    validated = load_config(overrides=[*DROP, "case.density_ratio=1.0", "time.t_end=1"])
+    assert alone.case == validated.case and alone.time == validated.time
+    assert alone.resolution.nx == 60 and alone.derived().layout == "rings"
+    mine = load_config(overrides=["case.kind=droplet", "case.density_ratio=3",
+                                  "case.bond=10", "case.gravity=1", "case.reynolds=100"])
+    assert mine.case.density_ratio == 3 and mine.case.sigma is None
+    assert mine.case.viscosity is None and mine.case.gravity == 1
+    # other kinds keep the global defaults
+    assert load_config(overrides=["case.kind=stratified"]).case.gravity == 1.0
 
 
 def test_static_drop_on_the_default_layout():
-    """The droplet with no case.layout key (auto: rings) gives Delta p within 1 % of
-    sigma / R at 60 across: +0.43 % at t = 0.2 s (held to 1.5x, 0.65 %).  On the lattice
-    the same run gives +2.75 % (the staircase interface's capillary waves: +0.3 .. +2.8 %
-    over the first 0.5 s; the rings hold +0.44 .. +0.39 % from t = 0.1 to 1)."""
-    sim = make_sim(*DROP, "case.density_ratio=1.0")
+    """``case.kind=droplet`` with no other key (KIND_DEFAULTS, layout auto: rings) gives
+    Delta p within 1 % of sigma / R at 60 across: +0.43 % at t = 0.2 s (held to 1.5x,
+    0.65 %).  On the lattice the same run gives +2.75 % (the staircase interface's
+    capillary waves: +0.3 .. +2.8 % over the first 0.5 s; the rings hold +0.44 .. +0.39 %
+    from t = 0.1 to 1)."""
+    sim = make_sim("case.kind=droplet")
     assert sim.cfg.case.layout == "auto" and sim.d.layout == "rings"
     jump, peak, _ = _laplace(sim, 0.2)
     expected = sim.d.sigma / (sim.cfg.case.drop_radius * sim.width)

@@ -31,7 +31,6 @@ it leaves out.
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -245,30 +244,6 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
     return out
 
 
-def json_ready(obj):
-    """``obj`` with every non-finite float as None and NumPy values as Python ones, for
-    strict JSON (``json.dumps(..., allow_nan=False)``: NaN is not JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_ready(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_ready(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, (str, int, float, bool)) or obj is None:
-        return obj
-    return str(obj)       # (a Path)
-
-
-def write_json(path, obj) -> Path:
-    """``obj`` as strict JSON (NaN and infinities as null), atomically."""
-    return output.write_text(path, json.dumps(json_ready(obj), indent=2, allow_nan=False)
-                             + "\n")
-
-
 def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
     """analysis.json (strict JSON: a number that could not be computed is null, and a
     ``*_why`` key says why) and growth.png of a run folder."""
@@ -297,7 +272,7 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
     for key in ("fit", "theory", "initial_value"):
         if m[f"{key}_why"]:
             result[f"{key}_error"] = m[f"{key}_why"]
-    write_json(run_dir / "analysis.json", result)
+    output.write_json(run_dir / "analysis.json", result)
     if plot:
         th = {"viscous": m["viscous"], "inviscid": m["inviscid"]}
         _plot(run_dir, rows, m["fit"], th, m["time_unit"], cfg)

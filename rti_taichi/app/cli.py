@@ -83,7 +83,8 @@ def _add_run(sub):
 def cmd_run(args) -> int:
     from ..io.runfolder import resolve
     from .dryrun import dry_run_report
-    from .runner import Run, default_run_dir, prepare_folder
+    from ..io.runfolder import prepare_folder
+    from .runner import Run, default_run_dir
     from ..sph.runtime import threads_from_env
 
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists

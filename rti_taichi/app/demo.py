@@ -27,7 +27,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
 
 DEMO_CONFIG = {
     "name": "demo",
@@ -103,7 +102,8 @@ def write_gif_and_still(run_dir, cfg, log=print) -> tuple[Path | None, Path | No
 def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
              overrides: list[str] | None = None, log=print) -> int:
     """Run the demo into ``out``; returns the run's exit code."""
-    from .runner import Run, prepare_folder
+    from ..io.runfolder import prepare_folder
+    from .runner import Run
     from ..sph.runtime import init_taichi
 
     from ..io.runfolder import RunFolderError, resolve

@@ -36,8 +36,8 @@ import numpy as np
 
 from ..io import checkpoint, output
 from ..config import Config
-from ..isph.diagnostics import COLUMNS, row
-from ..io.runfolder import RunFolderError, lock_folder, prepare_folder  # noqa: F401 (re-exported)
+from ..isph.diagnostics import COLUMNS, laplace, row
+from ..io.runfolder import RunFolderError
 from ..io.writer import BackgroundWriter
 from .progress import Progress
 
@@ -208,6 +208,10 @@ class Run:
             "checkpoint": newest_checkpoint_name(self.run_dir),
             "timers_s": {k: round(v, 3) for k, v in sim.timers.as_dict().items()},
         }
+        if self.cfg.case.kind == "droplet" and sim.d.sigma > 0:
+            summary["laplace"] = laplace(sim.fluid_arrays(),
+                                         self.cfg.case.drop_radius * sim.width, sim.h,
+                                         sim.d.sigma)
         output.write_json(self.run_dir / "summary.json", summary)
         return summary
 

@@ -15,7 +15,7 @@ from typing import Any
 
 from .errors import ConfigError, _shown
 from .names import check_name, plain_name
-from .schema import ALL_KEYS, SECTIONS, Config
+from .schema import ALL_KEYS, KIND_DEFAULTS, KIND_DEFAULTS_UNLESS, SECTIONS, Config, flatten
 from .validation import validate
 from .yaml_loading import _MAX_FILE_BYTES, _load_yaml, read_yaml
 
@@ -62,6 +62,16 @@ def _as_float(value: int | float) -> float:
         return math.nan
 
 
+def _finite(path: str, value: Any, expected: str, finite: str) -> float:
+    """``value`` (a number, or a YAML-spelled one such as ``1e-3``) as a finite float."""
+    value = _number_text(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(path, f"expected {expected}, got {_shown(value)}")
+    if not math.isfinite(_as_float(value)):
+        raise ConfigError(path, f"{finite}, got {_shown(value)}")
+    return float(value)
+
+
 def _coerce(path: str, value: Any, hint) -> Any:
     """Check ``value`` against the dataclass type ``hint``; ints are accepted as floats."""
     origin = typing.get_origin(hint)
@@ -82,12 +92,7 @@ def _coerce(path: str, value: Any, hint) -> Any:
             raise ConfigError(path, f"expected an integer, got {_shown(value)}")
         return value
     if hint is float:
-        value = _number_text(value)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(path, f"expected a number, got {_shown(value)}")
-        if not math.isfinite(_as_float(value)):
-            raise ConfigError(path, f"must be finite, got {_shown(value)}")
-        return float(value)
+        return _finite(path, value, "a number", "must be finite")
     if hint is str:
         if not isinstance(value, str):
             raise ConfigError(path, f"expected a string, got {_shown(value)}")
@@ -97,15 +102,8 @@ def _coerce(path: str, value: Any, hint) -> Any:
             raise ConfigError(path, f"expected a list, got {_shown(value)}")
         if len(value) > _MAX_LIST_ITEMS:
             raise ConfigError(path, f"{len(value)} items; at most {_MAX_LIST_ITEMS}")
-        out = []
-        for v in value:
-            v = _number_text(v)
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(path, f"expected a list of numbers, got {_shown(v)}")
-            if not math.isfinite(_as_float(v)):
-                raise ConfigError(path, f"every item must be finite, got {_shown(v)}")
-            out.append(float(v))
-        return out
+        return [_finite(path, v, "a list of numbers", "every item must be finite")
+                for v in value]
     return value
 
 
@@ -169,6 +167,19 @@ def overrides_to_dict(pairs: list[tuple[str, Any]]) -> dict:
     return out
 
 
+def _kind_defaults(merged: dict) -> dict:
+    """``merged`` with its case kind's validated set-up (:data:`KIND_DEFAULTS`) under it:
+    every key the user did not set, nor its alternative, takes the kind's value."""
+    case = merged.get("case")
+    kind = case.get("kind") if isinstance(case, dict) else None
+    if not isinstance(kind, str) or kind not in KIND_DEFAULTS:
+        return merged
+    given = flatten(merged)
+    under = {key: value for key, value in KIND_DEFAULTS[kind].items()
+             if key not in given and KIND_DEFAULTS_UNLESS.get(key) not in given}
+    return _merge(overrides_to_dict(list(under.items())), merged)
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
                 data: dict | None = None) -> Config:
     """Defaults <- YAML file (or ``data``) <- ``--set`` overrides, validated."""
@@ -182,6 +193,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         merged = _merge(merged, data)
     if overrides:
         merged = _merge(merged, overrides_to_dict([parse_override(o) for o in overrides]))
+    merged = _kind_defaults(merged)
     names = {f.name for f in dataclasses.fields(Config)}
     for key in merged:
         if key not in names:

@@ -8,7 +8,6 @@ its description is the first line of the file's leading comment.
 """
 from __future__ import annotations
 
-import re
 from importlib import resources
 from pathlib import Path
 

@@ -45,6 +45,21 @@ LAYOUTS_OF_KIND: dict[str, tuple[str, ...]] = {
 }
 
 
+# What a case kind changes of the defaults below, for the keys a user leaves unset: the
+# set-up the kind was validated on, so that ``case.kind: droplet`` alone is the static
+# drop of tests/test_surface_tension.py (no gravity, sigma = 1 N/m, R = H/4 in a 1x1 box,
+# mu = 0.1 Pa s in both phases, density ratio 1, for 1 s): its Laplace jump is +0.4 % of
+# sigma / R at 60 across (with the rings layout, LAYOUTS_OF_KIND).  A value is left out
+# where the user set its alternative (``unless``): bond instead of sigma, reynolds
+# instead of viscosity.
+KIND_DEFAULTS: dict[str, dict[str, typing.Any]] = {
+    "droplet": {"case.gravity": 0.0, "case.height": 1.0, "case.sigma": 1.0,
+                "case.viscosity": 0.1, "case.viscosity_ratio": 1.0,
+                "case.density_ratio": 1.0, "time.t_end": 1.0},
+}
+KIND_DEFAULTS_UNLESS = {"case.sigma": "case.bond", "case.viscosity": "case.reynolds"}
+
+
 @dataclass
 class InterfaceConfig:
     mean: float = 1.0          # m, mean height of the interface above the bottom wall
@@ -248,6 +263,8 @@ CHOICES: dict[str, tuple[str, ...]] = {path: tuple(f.metadata["choices"])
                                        if "choices" in f.metadata}
 assert set(CHOICES["case.layout"]) == {"auto"}.union(*LAYOUTS_OF_KIND.values())
 assert set(CHOICES["case.kind"]) == set(LAYOUTS_OF_KIND)
+assert all(set(d) <= set(ALL_KEYS) for d in KIND_DEFAULTS.values())
+assert set(KIND_DEFAULTS_UNLESS) | set(KIND_DEFAULTS_UNLESS.values()) <= set(ALL_KEYS)
 
 
 def flatten(d: dict, prefix: str = "") -> dict:

@@ -237,17 +237,28 @@ def write_text(path, text: str) -> Path:
     return atomic_write_bytes(Path(path), text.encode("utf-8"))
 
 
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return float(o)
+def json_ready(obj):
+    """``obj`` with every non-finite float as None and NumPy values as Python ones, for
+    strict JSON (``json.dumps(..., allow_nan=False)``: NaN is not JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_ready(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    return str(obj)       # (a Path)
 
 
 def write_json(path, obj) -> Path:
-    return write_text(path, json.dumps(obj, indent=2, sort_keys=False,
-                                       default=_json_default) + "\n")
+    """``obj`` as strict JSON (a number that could not be computed, NaN or infinite, is
+    null), atomically: every JSON file of this program is written here."""
+    return write_text(path, json.dumps(json_ready(obj), indent=2, allow_nan=False) + "\n")
 
 
 def npz_bytes(**arrays) -> bytes:

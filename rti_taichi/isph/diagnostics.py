@@ -9,12 +9,17 @@ mode_amplitude |first Fourier mode| of the interface height (m), from the heavy 
           where the particle-quantised tips are not (they move in steps of about dx).
 kinetic_energy  sum m |v|^2 / 2 (J per m of depth); potential_energy sum m g y
 max_speed (m/s); div_error max |div v| (1/s) over the fluid after the projection
+
+and, for a drop, :func:`laplace` (in summary.json): the pressure jump across its surface
+against Laplace's sigma / R (2-D).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+from ..sph.twins import SUPPORT
 
 COLUMNS = ["t_star", "t", "dt", "steps", "y_spike", "y_bubble", "amplitude", "mode_amplitude",
            "kinetic_energy", "potential_energy", "max_speed", "div_error",
@@ -52,6 +57,24 @@ def row(sim, arrays: dict, div: np.ndarray) -> dict:
         "ppe_iterations": sim.last.ppe_iterations, "ppe_residual": sim.last.ppe_residual,
         "dt_limit": sim.last.dt_limit,
     }
+
+
+def laplace(arrays: dict, radius: float, h: float, sigma: float) -> dict:
+    """The Laplace jump of a drop of radius ``radius`` (m): the mean pressure (Pa) of the
+    particles more than one kernel support (3h) inside its surface minus that of those
+    more than 3h outside (the CSF force is spread over the support), about the heavy
+    phase's centroid so that a drifting drop is followed; against sigma / R (Pa), the
+    2-D Laplace law (seed eq. (11) integrated across the interface)."""
+    heavy = arrays["phase"] == 1
+    cx, cy = arrays["x"][heavy].mean(), arrays["y"][heavy].mean()
+    r = np.hypot(arrays["x"] - cx, arrays["y"] - cy)
+    reach = SUPPORT * h
+    inside, outside = r < radius - reach, r > radius + reach
+    jump = (float(arrays["p"][inside].mean() - arrays["p"][outside].mean())
+            if inside.any() and outside.any() else math.nan)
+    expected = sigma / radius
+    return {"jump_pa": jump, "sigma_over_r_pa": expected,
+            "relative_error": jump / expected - 1.0 if expected > 0 else math.nan}
 
 
 def isolated_particles(x, y, phase, h: float, threshold: float = 0.9) -> tuple[int, int]:

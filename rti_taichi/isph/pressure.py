@@ -33,8 +33,7 @@ a pyamg smoothed-aggregation hierarchy (:mod:`rti_taichi.linalg.amg`: the sparsi
 proxy and the V-cycle), which is reused across steps and rebuilt every
 ``amg_rebuild_every`` steps or when the iteration count passes ``amg_rebuild_iters``.
 This module is the Taichi side (assembly, projection) and :class:`PressureSolver`, which
-ties them together; ``sparsified``, ``SPARSIFY_TOL``, ``SMOOTHERS``, ``VCycle`` and
-``pcg`` are re-exported from linalg for older imports.
+ties them together.
 """
 
 import time
@@ -44,7 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 import taichi as ti
 
-from ..linalg.amg import SMOOTHERS, SPARSIFY_TOL, VCycle, build_hierarchy, sparsified  # noqa: F401
+from ..linalg.amg import VCycle, build_hierarchy
 from ..linalg.krylov import pcg
 from ..sph.kernel import kernel_f
 from ..sph.operators import divergence

@@ -22,6 +22,20 @@ def ghost_capacity(nx: int, ny: int, h_over_dx: float) -> int:
     return 2 * band * (nx + ny) + 8 * band * band + 2 * band * band
 
 
+# The per-particle fields (described in ParticleState): (shape of a value, over "all"
+# particles, ghosts included, or the "fluid" only, names).  Ghosts need only what their
+# neighbours read of them.
+_FIELDS = (
+    ("vector", "all", "x v vstar grad_c normal gdisp"),
+    ("vector", "fluid", "x_old v_old acc shift shift_dv"),
+    ("matrix", "fluid", "corr"),
+    ("scalar", "all", "p rho mu smooth_colour psi"),
+    ("scalar", "fluid", "lap_norm curvature curvature_raw div"),
+    ("int", "all", "colour interface src"),
+    ("ivector", "all", "refl"),
+)
+
+
 @ti.data_oriented
 class ParticleState:
     """All per-particle fields of one simulation (SI units).
@@ -46,31 +60,14 @@ class ParticleState:
         self.cap = self.n_fluid + self.ghost_cap
         self.nbr_cap = int(nbr_capacity) or neighbour_capacity(h_over_dx)
         n, cap = self.n_fluid, self.cap
-        self.x = ti.Vector.field(DIM, ti.f64, cap)
-        self.v = ti.Vector.field(DIM, ti.f64, cap)
-        self.vstar = ti.Vector.field(DIM, ti.f64, cap)
-        self.x_old = ti.Vector.field(DIM, ti.f64, n)
-        self.v_old = ti.Vector.field(DIM, ti.f64, n)
-        self.acc = ti.Vector.field(DIM, ti.f64, n)
-        self.shift = ti.Vector.field(DIM, ti.f64, n)
-        self.shift_dv = ti.Vector.field(DIM, ti.f64, n)
-        self.p = ti.field(ti.f64, cap)
-        self.rho = ti.field(ti.f64, cap)
-        self.mu = ti.field(ti.f64, cap)
-        self.colour = ti.field(ti.i32, cap)
-        self.smooth_colour = ti.field(ti.f64, cap)
-        self.psi = ti.field(ti.f64, cap)
-        self.corr = ti.Matrix.field(DIM, DIM, ti.f64, n)
-        self.lap_norm = ti.field(ti.f64, n)
-        self.grad_c = ti.Vector.field(DIM, ti.f64, cap)
-        self.normal = ti.Vector.field(DIM, ti.f64, cap)
-        self.interface = ti.field(ti.i32, cap)
-        self.curvature = ti.field(ti.f64, n)
-        self.curvature_raw = ti.field(ti.f64, n)
-        self.div = ti.field(ti.f64, n)
-        self.src = ti.field(ti.i32, cap)
-        self.refl = ti.Vector.field(DIM, ti.i32, cap)
-        self.gdisp = ti.Vector.field(DIM, ti.f64, cap)
+        make = {"vector": lambda m: ti.Vector.field(DIM, ti.f64, m),
+                "ivector": lambda m: ti.Vector.field(DIM, ti.i32, m),
+                "matrix": lambda m: ti.Matrix.field(DIM, DIM, ti.f64, m),
+                "scalar": lambda m: ti.field(ti.f64, m),
+                "int": lambda m: ti.field(ti.i32, m)}
+        for kind, over, names in _FIELDS:
+            for name in names.split():
+                setattr(self, name, make[kind](cap if over == "all" else n))
         self.n_ghost = ti.field(ti.i32, ())
         # neighbour table of fluid particles (ghosts need none)
         self.nbr = ti.field(ti.i32, (n, self.nbr_cap))

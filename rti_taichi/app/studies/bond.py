@@ -18,8 +18,8 @@ import numpy as np
 from ...io import output
 from . import plotting
 from .members import all_members, growth, growth_columns, members_json
-from .protocol import (Study, StudyError, StudyRun, build, common_overrides, config_path,
-                       source_name, variant, write_report)
+from .protocol import (Study, StudyError, StudyRun, build, case_summary, common_overrides,
+                       config_path, source_name, variant, write_report)
 from .report import (fit_note, fmt, initial_value_note, md_table, members_section,
                      method_text, parameter_table, status_note)
 
@@ -218,18 +218,8 @@ def _plot_growth(st, res, bo_c) -> Path:
     return plotting.savefig(fig, st.folder / "growth_vs_bond.png")
 
 
-def _summary() -> str:
-    """The --help line, from the case file (a damaged case file must not break the
-    command line, only this study)."""
-    from ...config import ConfigError, load_config
-
-    try:
-        c = load_config(config_path(BASE_CASE)).case
-    except (ConfigError, OSError):
-        return "one density ratio at several Bond numbers: growth vs theory, the cut-off"
-    return (f"rho2/rho1 = {c.density_ratio:g} at several Bond numbers: growth vs theory, "
-            f"the cut-off {cutoff_text(c.interface.mode)}")
-
-
-STUDY = Study(name=NAME, folder=NAME, render=None, summary=_summary(),
+STUDY = Study(name=NAME, folder=NAME, render=None, summary=case_summary(
+                  BASE_CASE, lambda c: f"rho2/rho1 = {c.density_ratio:g} at several Bond "
+                  f"numbers: growth vs theory, the cut-off {cutoff_text(c.interface.mode)}",
+                  "one density ratio at several Bond numbers: growth vs theory, the cut-off"),
               add_arguments=add_arguments, plan=plan_from_args, report=report)

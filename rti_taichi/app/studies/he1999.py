@@ -19,7 +19,7 @@ from ...io import output
 from . import plotting
 from .members import (CONTOUR_LEVEL, MemberData, crossings_at_x, interface_at, member_data,
                       members_json, particle_tips, tip_abscissae)
-from .protocol import (Study, StudyError, StudyRun, build, config_path, load,
+from .protocol import (Study, StudyError, StudyRun, build, case_summary, config_path, load,
                        parse_resolutions, source_name, write_report, yaml_list)
 from .report import fmt, md_table, members_section, parameter_table, status_note
 
@@ -255,18 +255,8 @@ def _plot(st, mds, cmps) -> Path:
     return plotting.savefig(fig, st.folder / "he1999.png")
 
 
-def _summary() -> str:
-    """The --help line, from the case file (not analysis.theory: scipy, at start-up; a
-    damaged case file must not break the command line, only this study)."""
-    from ...config import ConfigError, load_config
-
-    try:
-        c = load_config(config_path(BASE_CASE)).case
-    except (ConfigError, OSError):
-        return "He, Chen & Zhang (1999); tips vs the reference table"
-    return (f"He, Chen & Zhang (1999): rho2/rho1 {c.density_ratio:g}, Re {c.reynolds:g}, "
-            f"{c.sides}; tips vs the reference table")
-
-
-STUDY = Study(name=NAME, folder=NAME, render=None, summary=_summary(),
+STUDY = Study(name=NAME, folder=NAME, render=None, summary=case_summary(
+                  BASE_CASE, lambda c: f"He, Chen & Zhang (1999): rho2/rho1 "
+                  f"{c.density_ratio:g}, Re {c.reynolds:g}, {c.sides}; tips vs the reference "
+                  "table", "He, Chen & Zhang (1999); tips vs the reference table"),
               add_arguments=add_arguments, plan=plan_from_args, report=report)

@@ -85,11 +85,19 @@ def config_path(name: str) -> Path:
         raise StudyError(f"no packaged case {name!r} (rti-taichi cases lists them)") from None
 
 
+def case_summary(name: str, line: Callable[["object"], str], fallback: str) -> str:
+    """A study's ``--help`` line ``line(case)`` from the packaged case file ``name``'s
+    case section; ``fallback`` if that file cannot be read, so that a damaged case file
+    breaks only its study, not the command line."""
+    try:
+        return line(load_config(config_path(name)).case)
+    except (ConfigError, OSError):
+        return fallback
+
+
 def source_name(path: Path) -> str:
     """How a report names a packaged case file: as its link in ``configs/``."""
     return f"configs/{Path(path).name}"
-
-
 
 
 def differences(base: dict, other: dict) -> dict:
@@ -245,11 +253,10 @@ def execute(study: Study, args: argparse.Namespace, log=print) -> int:
 def write_report(st: StudyRun, title: str, sections: list[str], numbers: dict) -> Path:
     """report.md (the title and the non-empty sections) and study.json (``numbers``,
     strict JSON), in the study folder."""
-    from ...analysis.growth import write_json   # (scipy: not at the CLI's start-up)
 
     text = f"# {title}\n\n" + "\n\n".join(s.strip() for s in sections if s) + "\n"
     output.write_text(st.folder / "report.md", text)
-    write_json(st.folder / "study.json", numbers)
+    output.write_json(st.folder / "study.json", numbers)
     return st.folder / "report.md"
 
 
