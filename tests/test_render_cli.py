@@ -92,6 +92,19 @@ def test_figure_stages_writes_png_and_pdf(run_dir, tmp_path):
     pdf = out.with_suffix(".pdf")
     assert pdf.is_file() and pdf.read_bytes()[:5] == b"%PDF-"
 
+    # its own figure is replaced; a user's file of that name is not, unless --overwrite
+    again = ["figure", "stages", str(run_dir), "--times", "1", "--height", "120"]
+    assert rti(*again, "--out", str(out)).returncode == 0
+    mine = tmp_path / "fig" / "mine.png"
+    mine.write_bytes(b"the user's picture")
+    res = rti(*again, "--out", str(mine))
+    assert res.returncode == 2 and "--overwrite" in res.stderr, res.stderr
+    assert mine.read_bytes() == b"the user's picture"
+    assert not mine.with_suffix(".pdf").exists()          # refused before anything written
+    res = rti(*again, "--out", str(mine), "--overwrite")
+    assert res.returncode == 0, res.stderr
+    assert iio.imread(mine).ndim == 3
+
 
 def test_vorticity_estimate_solid_body_rotation():
     from rti_taichi.app.figures import vorticity_estimate

@@ -20,7 +20,9 @@ computed is ``null``, next to a ``*_error`` line saying why.
 Two references.  The normal-mode rate n (Chandrasekhar) is what a run approaches only
 after the start-up transient: from rest the vorticity layer at the interface takes time to
 form, the early growth is closer to inviscid, and a cosh fit over the first few e-folds
-reads 5-8 % above n even on the exact solution.  So the measured fit is also compared with
+reads above n even on the exact solution (by how much depends on the case and the fit
+window; the studies' reports compute it: ``initial_value_over_viscous``).  So the
+measured fit is also compared with
 the same fit, on the same rows and window, of the exact linear initial-value solution
 (:func:`theory.interface_amplitude`: start from rest, no-slip top and bottom walls at the
 case's depths, periodic in x) -- ``ratio_to_initial_value``, the like-for-like number.  With

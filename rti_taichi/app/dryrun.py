@@ -3,9 +3,8 @@ limit, and the estimate of what the run will allocate and write (config's
 resource_estimate)."""
 from __future__ import annotations
 
-import math
-
 from ..config import Config
+from ..isph import timestep
 
 EPS = 1e-9   # as the run loop's output grid (app/runner.py)
 
@@ -15,27 +14,20 @@ def dry_run_report(cfg: Config) -> str:
     from ..config import resource_estimate
     d = cfg.derived()
     s = cfg.solver
-    lim = {"viscous": s.viscous_coeff * d.h ** 2 / max(d.mu_heavy / d.rho_heavy,
-                                                      d.mu_light / d.rho_light)}
-    if d.gravity > 0:
-        lim["force"] = s.force_coeff * math.sqrt(d.h / d.gravity)
-    if d.sigma > 0:
-        lim["capillary"] = s.capillary_coeff * math.sqrt(
-            0.5 * (d.rho_light + d.rho_heavy) * d.h ** 3 / (2 * math.pi * d.sigma))
-    if s.dt_max is not None:
-        lim["dt_max"] = s.dt_max * d.time_unit
-    name = min(lim, key=lim.get)
-    dt = lim[name]
-    if s.dt_fixed is not None:
-        name, dt = "fixed", s.dt_fixed * d.time_unit
-    # as Simulation.choose_dt: equal sub-steps that land on the first output time
+    # as Simulation.choose_dt at rest (no speed yet, gravity the only acceleration):
+    # equal steps that land on the first output time
     o = cfg.output
     first_stop = min([o.every, o.checkpoint_every, cfg.time.t_end]
                      + [t for t in cfg.snapshot_times() if t > EPS]) * d.time_unit
-    n_sub = max(1, math.ceil(first_stop / dt - 1e-9))
-    dt_first = first_stop / n_sub
+    dt_alone, name = timestep.choose(d, s, 0.0, d.gravity, 0.0)
+    dt_first, _ = timestep.choose(d, s, 0.0, d.gravity, first_stop)
+    n_sub = max(1, round(first_stop / dt_first))
     landing = (f"; {n_sub} equal step{'s' if n_sub > 1 else ''} to the first output at "
-               f"t* = {first_stop / d.time_unit:g}" if dt_first < dt * (1 - 1e-12) else "")
+               f"t* = {first_stop / d.time_unit:g}"
+               if dt_first < dt_alone * (1 - 1e-12) else "")
+    k = timestep.viscous_substeps(d, s, dt_first)
+    if k > 1:
+        landing += f"; {k} viscous sub-steps"
     est = resource_estimate(cfg)
     fh, fw = est["frame_shape"]
     lines = [

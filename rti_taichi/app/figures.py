@@ -46,6 +46,7 @@ import numpy as np
 from ..io import output
 from ..config import BOUNDS
 from ..io.output import DataError
+from ..io.runfolder import write_marker
 
 from ..config import CHOICES  # noqa: E402
 
@@ -396,7 +397,7 @@ def stage_panel(run_dir, cfg, t: float, renderer, field: str = "pressure") -> Pa
 
 def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), out=None,
                   image_height: int = 720, box_only: bool = False, dpi: int | None = None,
-                  log=print) -> list[Path]:
+                  log=print, overwrite: bool = False) -> list[Path]:
     """The stage figure (one column per run, one row per t*); returns [png, pdf].
 
     A panel whose saved state is further than output.every/2 from the requested t* (a
@@ -449,10 +450,16 @@ def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), 
     fig.tight_layout(pad=0.4, h_pad=0.6, w_pad=0.4)
     if dpi is None:
         dpi = int(min(max(iw / pw, 100), 300))
+    if not stem.parent.exists():
+        # a new folder is this program's (marked): its figures are then replaced by the
+        # next run of this command, while a file of the user's next to them never is
+        stem.parent.mkdir(parents=True)
+        write_marker(stem.parent, kind="figures")
     written = []
     try:
         for ext in (".png", ".pdf"):
-            written.append(output.save_figure(fig, stem.with_name(stem.name + ext), dpi=dpi))
+            written.append(output.save_figure(fig, stem.with_name(stem.name + ext),
+                                              replace_foreign=overwrite, dpi=dpi))
     finally:
         plt.close(fig)
     log(f"wrote {written[0]} and {written[1]} ({nc} run(s) x {nr} instant(s))")
@@ -528,6 +535,9 @@ def add_figure_parser(sub) -> None:
                    help="only the box (no caption, legend or colour bar next to it)")
     s.add_argument("--dpi", type=int, help="resolution of the PNG (default: the panels' "
                    "own pixel size)")
+    s.add_argument("--overwrite", action="store_true",
+                   help="replace the output files even if rti-taichi did not write them "
+                   "(without it an existing file of someone else's is refused)")
 
 
 def cmd_figure(args) -> int:
@@ -538,7 +548,8 @@ def cmd_figure(args) -> int:
             if args.dpi is not None and not 10 <= args.dpi <= 1200:
                 raise RunDataError(f"--dpi must be within 10..1200, got {args.dpi}")
             stages_figure(args.run_dirs, times, out=args.out, image_height=args.height,
-                          box_only=args.box_only, dpi=args.dpi)
+                          box_only=args.box_only, dpi=args.dpi, overwrite=args.overwrite)
     except (RunDataError, DataError) as exc:
-        return _fail(str(exc))
+        hint = " (or pass --overwrite)" if "not replaced" in str(exc) else ""
+        return _fail(f"{exc}{hint}")
     return 0

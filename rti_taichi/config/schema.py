@@ -111,6 +111,8 @@ class SolverConfig:
     h_over_dx: float = 1.0         # smoothing length / particle spacing (support 3h)
     cfl: float = 0.4               # dt <= cfl * h / u_max
     viscous_coeff: float = 0.25    # dt <= viscous_coeff * h^2 / nu_max (explicit limit: 0.52)
+    viscous_substeps: int = 1      # up to this many explicit viscous sub-steps per step
+                                   # (isph/timestep.py); 1: the viscous limit bounds dt
     force_coeff: float = 0.25      # dt <= force_coeff * sqrt(h / |a|max)
     capillary_coeff: float = 0.5   # dt <= capillary_coeff * sqrt(rho_mean h^3 / (2 pi sigma))
     dt_max: float | None = None    # t*, optional cap on the time step

@@ -46,6 +46,7 @@ PICKLE_SUFFIXES = (".pkl", ".pickle", ".pck")
 # when and what is written, how long it runs, how big a step it takes, how exactly the
 # PPE is solved, when the watchdog stops it.  Everything else is the run's identity.
 RESUME_MUTABLE = ("time.", "output.", "solver.cfl", "solver.viscous_coeff",
+                  "solver.viscous_substeps",
                   "solver.force_coeff", "solver.capillary_coeff", "solver.dt_max",
                   "solver.dt_fixed", "solver.ppe_tol", "solver.ppe_maxiter",
                   "solver.amg_rebuild_every", "solver.amg_rebuild_iters",

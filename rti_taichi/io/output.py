@@ -272,13 +272,15 @@ def save_npz(path, **arrays) -> Path:
     return atomic_write_bytes(Path(path), npz_bytes(**arrays))
 
 
-def save_figure(fig, path, **savefig_kwargs) -> Path:
-    """A Matplotlib figure, rendered in memory, written atomically (format by suffix)."""
+def save_figure(fig, path, replace_foreign: bool = False, **savefig_kwargs) -> Path:
+    """A Matplotlib figure, rendered in memory, written atomically (format by suffix);
+    ``replace_foreign``: see :func:`atomic_write_bytes` (a user's ``--overwrite``)."""
     path = Path(path)
+    _check_target(path, replace_foreign)      # before the (slow) rendering
     buf = io.BytesIO()
     savefig_kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
     fig.savefig(buf, **savefig_kwargs)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, buf.getvalue(), replace_foreign)
 
 
 def write_csv(path, columns: list[str], rows: list[dict]) -> Path:

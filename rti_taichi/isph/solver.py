@@ -21,7 +21,7 @@ import taichi as ti
 
 from ..sph import boundary, operators
 
-from . import shifting, surface_tension, viscosity
+from . import shifting, surface_tension, timestep, viscosity
 from .cases import initial_state
 from ..config import Config
 from ..sph.kernel import SUPPORT
@@ -29,9 +29,6 @@ from ..sph.neighbours import NeighbourGrid
 from ..sph.particles import ParticleState
 from .pressure import PressureSolver, project_velocity
 
-# remaining / dt (a number of steps) may exceed a whole number by rounding; up to
-# STEP_COUNT_SLACK steps above it, it counts as that whole number (no extra tiny step)
-STEP_COUNT_SLACK = 1e-9
 # a shift is a smoothing move, not dynamics: it may not bring a particle closer to a wall
 # than SHIFT_WALL_MARGIN dx (unless it already is), so it never reaches or crosses one
 SHIFT_WALL_MARGIN = 0.05
@@ -184,42 +181,18 @@ class Simulation:
         self._ext = np.zeros(5)
         self.max_speed = 0.0
         self.max_acc = d.gravity
-        self.nu_max = max(d.mu_heavy / d.rho_heavy, d.mu_light / d.rho_light)
         self.last = StepInfo(0.0, "", 0, 0.0, True)
         self._y_top = self.height - d.dx
 
     # ----------------------------------------------------------- time step size
     def dt_limits(self) -> dict:
-        d, s = self.d, self.cfg.solver
-        lim = {}
-        if self.max_speed > 0:
-            lim["cfl"] = s.cfl * self.h / self.max_speed
-        lim["viscous"] = s.viscous_coeff * self.h ** 2 / self.nu_max
-        amax = max(self.max_acc, d.gravity)
-        if amax > 0:
-            lim["force"] = s.force_coeff * math.sqrt(self.h / amax)
-        if d.sigma > 0:
-            rho_mean = 0.5 * (d.rho_light + d.rho_heavy)
-            lim["capillary"] = s.capillary_coeff * math.sqrt(
-                rho_mean * self.h ** 3 / (2 * math.pi * d.sigma))
-        if s.dt_max is not None:
-            lim["dt_max"] = s.dt_max * d.time_unit
-        return lim
+        """{limit: dt (s)} at the current state (:func:`timestep.limits`)."""
+        return timestep.limits(self.d, self.cfg.solver, self.max_speed, self.max_acc)
 
     def choose_dt(self, t_stop: float) -> tuple[float, str]:
-        s = self.cfg.solver
-        if s.dt_fixed is not None:
-            dt, name = s.dt_fixed * self.d.time_unit, "fixed"
-        else:
-            lim = self.dt_limits()
-            name = min(lim, key=lim.get)
-            dt = lim[name]
-        remaining = t_stop - self.t
-        if remaining <= 0:
-            return dt, name
-        # land exactly on the next output time with equal sub-steps
-        n = max(1, math.ceil(remaining / dt - STEP_COUNT_SLACK))
-        return remaining / n, name
+        """(dt, its limit), landing exactly on ``t_stop`` (:func:`timestep.choose`)."""
+        return timestep.choose(self.d, self.cfg.solver, self.max_speed, self.max_acc,
+                               t_stop - self.t)
 
     # --------------------------------------------------------------- geometry
     def refresh_geometry(self) -> None:
@@ -279,6 +252,18 @@ class Simulation:
         out[self.ids] = a
         return out
 
+    def _substep_viscosity(self, dt: float, n_sub: int) -> None:
+        """v* with the viscous Laplacian advanced in ``n_sub`` explicit sub-steps of
+        dt / n_sub (isph/timestep.py), the other accelerations over dt."""
+        st, dts = self.st, dt / n_sub
+        viscosity.start_substeps(st, dts)
+        u, out = st.vsub, st.vstar
+        for _ in range(n_sub - 1):
+            boundary.fill_ghost_velocity_noslip(st, u)
+            viscosity.viscous_substep(st, self.h, dts, u, out)
+            u, out = out, u
+        viscosity.finish_substeps(st, u, dt)
+
     def step(self, t_stop: float) -> StepInfo:
         st, h, s, d = self.st, self.h, self.cfg.solver, self.d
         if s.sort_every and self.step_count and self.step_count % s.sort_every == 0:
@@ -296,7 +281,11 @@ class Simulation:
                                       int(s.viscous_stress == "full" and not divfree), rho_mean)
         if d.sigma > 0:
             surface_tension.add_surface_force(st, d.sigma, int(s.density_scaled_csf), rho_mean)
-        viscosity.intermediate_velocity(st, dt)
+        n_sub = timestep.viscous_substeps(d, s, dt)
+        if n_sub == 1:
+            viscosity.intermediate_velocity(st, dt)
+        else:
+            self._substep_viscosity(dt, n_sub)
         boundary.fill_ghost_velocity_div(st, st.vstar)
         self.timers.forces += time.perf_counter() - t0
         p, info = self.ppe.solve(h, dt, self.p)

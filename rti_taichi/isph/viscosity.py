@@ -64,11 +64,52 @@ def viscous_and_gravity(st: ti.template(), h: ti.f64, gravity: ti.f64, divfree: 
                 # cost two more neighbour loops.  grad_i W_ij / psi_j = f x_ij.
                 g_mu -= (st.mu[i] - st.mu[j]) * f * xij
                 g_v -= vij.outer_product(f * xij)
-        acc = 2.0 * st.lap_norm[i] * s / st.rho[i] + ti.Vector([0.0, -gravity])
+        lap = 2.0 * st.lap_norm[i] * s / st.rho[i]
+        st.visc[i] = lap
+        acc = lap + ti.Vector([0.0, -gravity])
         if full_stress:
             c = st.corr[i]
             acc += (g_v @ c.transpose()).transpose() @ (c @ g_mu) / rho_interface
         st.acc[i] = acc
+
+
+@ti.func
+def _morris_laplacian(st: ti.template(), u: ti.template(), i: ti.i32, h: ti.f64):
+    """(1/rho_i) div(mu grad u)_i with the renormalised Morris form (m/s^2 for u in m/s),
+    as in viscous_and_gravity."""
+    s = ti.Vector([0.0, 0.0])
+    for k in range(st.n_nbr[i]):
+        j = st.nbr[i, k]
+        mu_ij = 2.0 * st.mu[i] * st.mu[j] / (st.mu[i] + st.mu[j])
+        s += mu_ij * (u[i] - u[j]) * kernel_f((st.x[i] - st.x[j]).norm(), h) / st.psi[j]
+    return 2.0 * st.lap_norm[i] * s / st.rho[i]
+
+
+@ti.kernel
+def viscous_substep(st: ti.template(), h: ti.f64, dt_sub: ti.f64, u: ti.template(),
+                    out: ti.template()):
+    """One explicit viscous sub-step out = u + dt_sub (1/rho) div(mu grad u) over the
+    fluid (isph/timestep.py); ``u`` needs its no-slip ghost values."""
+    for i in range(st.n_fluid):
+        out[i] = u[i] + dt_sub * _morris_laplacian(st, u, i, h)
+
+
+@ti.kernel
+def start_substeps(st: ti.template(), dt_sub: ti.f64):
+    """The first viscous sub-step from the Laplacian of v^n that viscous_and_gravity left
+    in ``visc``: vsub = v + dt_sub visc."""
+    ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
+    for i in range(st.n_fluid):
+        st.vsub[i] = st.v[i] + dt_sub * st.visc[i]
+
+
+@ti.kernel
+def finish_substeps(st: ti.template(), u: ti.template(), dt: ti.f64):
+    """v* = u + (f/rho - visc) dt: the sub-stepped viscous velocity ``u`` plus every other
+    acceleration of eq. (16) over the whole step (acc less its viscous Laplacian)."""
+    ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
+    for i in range(st.n_fluid):
+        st.vstar[i] = u[i] + (st.acc[i] - st.visc[i]) * dt
 
 
 @ti.kernel

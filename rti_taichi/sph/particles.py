@@ -26,8 +26,8 @@ def ghost_capacity(nx: int, ny: int, h_over_dx: float) -> int:
 # particles, ghosts included, or the "fluid" only, names).  Ghosts need only what their
 # neighbours read of them.
 _FIELDS = (
-    ("vector", "all", "x v vstar grad_c normal gdisp"),
-    ("vector", "fluid", "x_old v_old acc shift shift_dv"),
+    ("vector", "all", "x v vstar vsub grad_c normal gdisp"),
+    ("vector", "fluid", "x_old v_old acc visc shift shift_dv"),
     ("matrix", "fluid", "corr"),
     ("scalar", "all", "p rho mu smooth_colour psi"),
     ("scalar", "fluid", "lap_norm curvature curvature_raw div"),
@@ -43,7 +43,8 @@ class ParticleState:
     x, v      position (m), velocity (m/s)
     x_old, v_old  the state at time level n, kept for the averaged advection, eq. (20)
     vstar     intermediate velocity v*, eq. (16)
-    acc       non-pressure acceleration f/rho (m/s^2)
+    acc       non-pressure acceleration f/rho (m/s^2); visc its viscous Laplacian part
+    vsub      the velocity between viscous sub-steps (isph/timestep.py)
     p         pressure (Pa); rho, mu the phase density and viscosity
     colour    phase (0 light, 1 heavy); smooth_colour the smoothed colour, eq. (12)
     psi       number density sum_j W_ij (1/m^2), eq. (3)

@@ -1,0 +1,99 @@
+"""The time step: its limits, the viscous sub-steps, the landing on output times.
+
+Taichi-free (the dry run and the run loop use it without a simulation).  Every limit is
+in seconds; ``h`` is the smoothing length (m).
+
+    cfl        dt <= cfl h / |v|max                                  (advection)
+    viscous    dt <= viscous_coeff h^2 / nu_max, times the number of viscous sub-steps
+               allowed (``solver.viscous_substeps``; see below)
+    stress     dt <= viscous_coeff h^2 / nu_stress, nu_stress = |mu_h - mu_l| / rho_mean:
+               the explicit (grad v)^T . grad mu part of the full stress (viscosity.py),
+               which is not sub-stepped; only with ``viscous_stress: full``
+    force      dt <= force_coeff sqrt(h / |a|max)                    (body forces)
+    capillary  dt <= capillary_coeff sqrt(rho_mean h^3 / (2 pi sigma))  (Brackbill 1992)
+    dt_max     an optional cap (``solver.dt_max`` in t*)
+
+Viscous sub-steps.  The explicit viscous limit (~0.52 h^2 / nu for this Laplacian, used
+at 0.25) is a stability bound of the diffusion alone; at 100x200 it set 210 of the 739
+steps of the benchmark and at 200x400 1557 of 2020, each a full projection step.  A step
+longer than that limit advances the pairwise viscous Laplacian instead in k equal
+explicit sub-steps of dt/k (forward Euler, each at most the viscous limit, so stable), on
+the neighbour list and kernel values of the step, before the projection: the same
+first-order splitting as a single viscous update, at a fraction of the cost of k
+projections.  ``solver.viscous_substeps`` is the largest k; 1 gives the earlier
+releases' behaviour, where the viscous limit bounds the step itself.
+"""
+from __future__ import annotations
+
+import math
+
+# remaining / dt (a number of steps) may exceed a whole number by rounding; up to
+# STEP_COUNT_SLACK steps above it, it counts as that whole number (no extra tiny step)
+STEP_COUNT_SLACK = 1e-9
+
+
+def nu_max(d) -> float:
+    """The larger kinematic viscosity of the two phases (m^2/s)."""
+    return max(d.mu_heavy / d.rho_heavy, d.mu_light / d.rho_light)
+
+
+def viscous_limit(d, s) -> float:
+    """One explicit viscous update's stable step (s): viscous_coeff h^2 / nu_max."""
+    return s.viscous_coeff * d.h ** 2 / nu_max(d)
+
+
+def limits(d, s, max_speed: float, max_acc: float) -> dict:
+    """{limit name: dt (s)} for the derived quantities ``d``, solver section ``s``, the
+    largest speed (m/s) and acceleration (m/s^2) of the last step."""
+    h = d.h
+    lim = {}
+    if max_speed > 0:
+        lim["cfl"] = s.cfl * h / max_speed
+    k = max_substeps(s)
+    lim["viscous"] = k * viscous_limit(d, s)
+    if k > 1 and s.viscous_stress == "full":
+        rho_mean = 0.5 * (d.rho_light + d.rho_heavy)
+        nu_stress = abs(d.mu_heavy - d.mu_light) / rho_mean
+        if nu_stress > 0:
+            lim["stress"] = s.viscous_coeff * h ** 2 / nu_stress
+    amax = max(max_acc, d.gravity)
+    if amax > 0:
+        lim["force"] = s.force_coeff * math.sqrt(h / amax)
+    if d.sigma > 0:
+        rho_mean = 0.5 * (d.rho_light + d.rho_heavy)
+        lim["capillary"] = s.capillary_coeff * math.sqrt(
+            rho_mean * h ** 3 / (2 * math.pi * d.sigma))
+    if s.dt_max is not None:
+        lim["dt_max"] = s.dt_max * d.time_unit
+    return lim
+
+
+def choose(d, s, max_speed: float, max_acc: float, remaining: float) -> tuple[float, str]:
+    """(dt, the name of the limit that set it): the smallest limit, or the fixed step,
+    shortened so that ``remaining`` seconds to the next output time are covered by
+    equal steps (the run lands exactly on every output time)."""
+    if s.dt_fixed is not None:
+        dt, name = s.dt_fixed * d.time_unit, "fixed"
+    else:
+        lim = limits(d, s, max_speed, max_acc)
+        name = min(lim, key=lim.get)
+        dt = lim[name]
+    if remaining <= 0:
+        return dt, name
+    n = max(1, math.ceil(remaining / dt - STEP_COUNT_SLACK))
+    return remaining / n, name
+
+
+def max_substeps(s) -> int:
+    """The most viscous sub-steps a step may take: ``solver.viscous_substeps`` for the
+    Morris Laplacian; the seed paper's divfree pair form is not sub-stepped (1)."""
+    return max(1, s.viscous_substeps) if s.viscous_form == "morris" else 1
+
+
+def viscous_substeps(d, s, dt: float) -> int:
+    """How many explicit viscous sub-steps a step of ``dt`` seconds takes: the fewest
+    that keep each within the viscous limit (1 if ``dt`` is within it)."""
+    if max_substeps(s) == 1:
+        return 1
+    return min(max_substeps(s),
+               max(1, math.ceil(dt / viscous_limit(d, s) - STEP_COUNT_SLACK)))
