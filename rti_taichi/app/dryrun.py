@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from ..config import Config
 from ..isph import timestep
+from . import schedule
 
-EPS = 1e-9   # as the run loop's output grid (app/runner.py)
 
 
 def dry_run_report(cfg: Config) -> str:
@@ -18,9 +18,9 @@ def dry_run_report(cfg: Config) -> str:
     # equal steps that land on the first output time
     o = cfg.output
     first_stop = min([o.every, o.checkpoint_every, cfg.time.t_end]
-                     + [t for t in cfg.snapshot_times() if t > EPS]) * d.time_unit
-    dt_alone, name = timestep.choose(d, s, 0.0, d.gravity, 0.0)
-    dt_first, _ = timestep.choose(d, s, 0.0, d.gravity, first_stop)
+                     + [t for t in cfg.snapshot_times() if t > schedule.MERGE]) * d.time_unit
+    dt_alone, name, _ = timestep.choose(d, s, 0.0, d.gravity, 0.0)
+    dt_first, _, _ = timestep.choose(d, s, 0.0, d.gravity, first_stop)
     n_sub = max(1, round(first_stop / dt_first))
     landing = (f"; {n_sub} equal step{'s' if n_sub > 1 else ''} to the first output at "
                f"t* = {first_stop / d.time_unit:g}"

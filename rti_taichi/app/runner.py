@@ -25,12 +25,12 @@ exception, i.e. a bug: recorded here, then the traceback).
 from __future__ import annotations
 
 import json
-import math
 import re
 import signal
 import threading
 import time
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -39,11 +39,11 @@ from ..config import Config
 from ..isph.diagnostics import COLUMNS, laplace, row
 from ..io.runfolder import RunFolderError
 from ..io.writer import BackgroundWriter
+from . import schedule
 from .progress import Progress
 
 EXIT_OK, EXIT_USAGE, EXIT_DIVERGED = 0, 2, 3
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
-EPS = 1e-9
 
 
 def default_run_dir(cfg: Config) -> Path:
@@ -56,19 +56,17 @@ def newest_checkpoint_name(run_dir: Path) -> str | None:
     return found[-1][1].name if found else None
 
 
-def _grid(every: float, t_end: float) -> list[float]:
-    n = int(math.floor(t_end / every + EPS))
-    times = [round(k * every, 12) for k in range(n + 1)]
-    if t_end - times[-1] > EPS:
-        times.append(t_end)
-    return times
-
-
 class Run:
     """Execute one configured run into ``run_dir``."""
 
     def __init__(self, cfg: Config, run_dir: Path, resume: bool = False,
-                 render: bool = True, log=print):
+                 render: bool = True, log=print, observers: Sequence = ()):
+        """``observers``: objects with ``frame(t_star, image, row, fraction, eta_s)``
+        (called at every diagnostics row with the RGB frame, uint8 (H, W, 3), or None
+        without rendering; the diagnostics row; the fraction of t_end done; the
+        estimated seconds left or None) and ``finished(status, summary)`` (once, when
+        the run has ended and summary.json is written): the live view and the Python
+        API's callbacks."""
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.resume = resume
@@ -79,6 +77,9 @@ class Run:
         self.renderer = None
         self.writer: BackgroundWriter | None = None
         self.video_writer = None
+        self.observers = list(observers)
+        self._t_loop0 = time.perf_counter()
+        self._fraction0 = 0.0
 
     # ------------------------------------------------------------------ setup
     def _install_signals(self):
@@ -107,8 +108,11 @@ class Run:
                         meta=meta)
 
     # ---------------------------------------------------------------- outputs
-    def _frame(self, sim, index: int, arrays: dict):
+    def _frame(self, sim, index: int, arrays: dict, row: dict):
+        """Frame ``index`` (PNG, frame data, video) of the current state, and the
+        observers told (with the image, or None when the run does not render)."""
         if self.renderer is None:
+            self._notify(sim, None, row)
             return
         t0 = time.perf_counter()
         values = right_values(self.cfg.output.right_field, arrays, sim)
@@ -126,6 +130,21 @@ class Run:
             self.video_writer.write(img)
         self._submit(self._write_frame, index, img, data, not first)
         sim.timers.render += time.perf_counter() - t0
+        self._notify(sim, img, row)
+
+    def _notify(self, sim, img, row: dict):
+        """Every observer's ``frame(t_star, image, row, fraction, eta_s)``: at each
+        diagnostics row, on this thread (an observer must be quick or hand the work to a
+        thread of its own; an exception stops the run as a failure)."""
+        if not self.observers:
+            return
+        t_end = self.cfg.time.t_end
+        fraction = min(sim.t_star / t_end, 1.0) if t_end > 0 else 1.0
+        elapsed = time.perf_counter() - self._t_loop0
+        done = fraction - self._fraction0
+        eta = elapsed * (1.0 - fraction) / done if done > 0 else None
+        for obs in self.observers:
+            obs.frame(sim.t_star, img, dict(row), fraction, eta)
 
     def _write_frame(self, index: int, img: np.ndarray, data: dict, to_video: bool = True):
         from ..io.video import save_png
@@ -236,7 +255,7 @@ class Run:
         step, t_star = int(state["step"]), float(state["t"]) / self.cfg.derived().time_unit
         status, here = summary.get("status"), summary.get("steps") == step
         if not (here and (status == "stopped_at_wall" or (
-                status == "completed" and t_star >= self.cfg.time.t_end - EPS))):
+                status == "completed" and t_star >= self.cfg.time.t_end - schedule.MERGE))):
             return False  # (also: killed after its last checkpoint, before summary.json)
         self.log(f"nothing to do: {self.run_dir} already ended at t* = {t_star:.4f} "
                  f"(step {step}); raise time.t_end with --set to continue it")
@@ -334,61 +353,58 @@ class Run:
         self.limit_counts: dict[str, int] = {}
         self.ppe_iter_sum = 0
         t_end = cfg.time.t_end
-        o = cfg.output
-        diag_times = _grid(o.every, t_end)
-        ckpt_times = _grid(o.checkpoint_every, t_end)[1:]
-        snap_times = cfg.snapshot_times()
-        done_snaps = {float(t) for t in snap_times if t < sim.t_star - EPS}
+        events = schedule.build(cfg)
+        k = schedule.first_after(events, sim.t_star)
         unit = sim.d.time_unit
-        progress = Progress(t_end, o.progress)
+        progress = Progress(t_end, cfg.output.progress)
         status, reason, code = "completed", "", EXIT_OK
         self.ppe_unconverged = 0
         self.startup_s = time.perf_counter() - t_wall0
-        t_loop0 = time.perf_counter()
+        t_loop0 = self._t_loop0 = time.perf_counter()
+        self._fraction0 = min(sim.t_star / t_end, 1.0) if t_end > 0 else 0.0
         try:
             if not self.resume:
                 r, arrays = self._diagnostics(sim)
                 self.rows.append(r)
-                self._snapshot_if_due(sim, arrays, snap_times, done_snaps)
-                self._frame(sim, self.frame_index, arrays)
+                for t in cfg.snapshot_times():
+                    if t <= schedule.MERGE:
+                        self._submit(self._write_snapshot, t, sim.t_star, arrays)
+                self._frame(sim, self.frame_index, arrays, r)
                 self.frame_index += 1
                 self._write_diagnostics()
                 self._checkpoint(sim)
-            while sim.t_star < t_end - EPS:
+            while k < len(events):
                 if self.stop_signal:  # arrived during the start-up: stop before a step
                     status, reason, code = self._interrupted()
                     break
-                stops = [t for t in diag_times + ckpt_times + snap_times if t > sim.t_star + EPS]
-                t_stop = min(stops)
-                info = sim.step(t_stop * unit)
+                event = events[k]
+                info = sim.step(event.t_star * unit)
                 self.limit_counts[info.dt_limit] = self.limit_counts.get(info.dt_limit, 0) + 1
                 self.ppe_iter_sum += info.ppe_iterations
                 self.ppe_unconverged += not info.ppe_converged
                 progress.update(sim.t_star, info.dt / unit, info.dt_limit, info.ppe_iterations)
-                at_stop = abs(sim.t_star - t_stop) < 1e-7
                 hit_wall = (cfg.solver.stop_at_wall and cfg.case.kind == "rti"
                             and sim.y_spike < 2.0 * sim.d.dx)
-                if at_stop or hit_wall:
-                    on_diag = any(abs(sim.t_star - t) < 1e-7 for t in diag_times)
-                    if on_diag or hit_wall:
+                if info.landed:
+                    k += 1
+                if info.landed or hit_wall:
+                    due = event if info.landed else schedule.Event(sim.t_star)
+                    if due.diagnostics or hit_wall or due.snapshot is not None:
                         t0 = time.perf_counter()
                         r, arrays = self._diagnostics(sim)
-                        self.rows.append(r)
-                        self._snapshot_if_due(sim, arrays, snap_times, done_snaps)
-                        self._write_diagnostics()
+                        if due.snapshot is not None:
+                            self._submit(self._write_snapshot, due.snapshot, sim.t_star, arrays)
+                        if due.diagnostics or hit_wall:
+                            self.rows.append(r)
+                            self._write_diagnostics()
                         sim.timers.output += time.perf_counter() - t0
-                        self._frame(sim, self.frame_index, arrays)
-                        self.frame_index += 1
-                    elif any(abs(sim.t_star - t) < 1e-7 for t in snap_times):
-                        # a snapshot time off the output.every grid: no diagnostics row
-                        t0 = time.perf_counter()
-                        _, arrays = self._diagnostics(sim)
-                        self._snapshot_if_due(sim, arrays, snap_times, done_snaps)
-                        sim.timers.output += time.perf_counter() - t0
-                    if any(abs(sim.t_star - t) < 1e-7 for t in ckpt_times) or hit_wall:
+                        if due.diagnostics or hit_wall:
+                            self._frame(sim, self.frame_index, arrays, r)
+                            self.frame_index += 1
+                    if due.checkpoint or hit_wall:
                         self._checkpoint(sim)
                 # a signal during the last step changes nothing: the run is complete
-                stop = self.stop_signal and sim.t_star < t_end - EPS
+                stop = self.stop_signal and k < len(events)
                 if stop and not hit_wall:
                     # a checkpoint of this exact step (no extra diagnostics row, so a
                     # resumed run's table equals an uninterrupted one's)
@@ -440,13 +456,9 @@ class Run:
             self.log(f"warning: the PPE missed its tolerance in {self.ppe_unconverged} "
                      f"steps (summary.json: ppe_unconverged_steps)")
         self.summary = summary
+        for obs in self.observers:
+            obs.finished(status, summary)
         return code
-
-    def _snapshot_if_due(self, sim, arrays, snap_times, done):
-        for t in snap_times:
-            if t not in done and abs(sim.t_star - t) < 1e-7:
-                done.add(t)
-                self._submit(self._write_snapshot, t, sim.t_star, arrays)
 
     def _write_snapshot(self, t: float, t_star: float, arrays: dict):
         output.save_npz(self.run_dir / "snapshots" / f"snapshot_t{t:g}.npz",

@@ -12,7 +12,7 @@ import os
 import typing
 
 from .errors import ConfigError, _shown
-from .schema import _TIME_EPS, Config, _get
+from .schema import TIME_EPS, Config, _get
 
 # Memory per particle (fields, neighbour table with ~80 slots, CSR) is ~3 kB; refuse runs
 # that cannot fit in a few GB rather than let them die in the middle.
@@ -155,8 +155,8 @@ _CHECKPOINT_BYTES_PER_PARTICLE = 2 * 56
 def _grid_count(every: float, t_end: float) -> int:
     """len(runner._grid(every, t_end)), without the list: the multiples of ``every`` up
     to t_end, and t_end itself when it is not one of them."""
-    n = int(math.floor(t_end / every + _TIME_EPS))
-    return n + 1 + (1 if t_end - round(n * every, 12) > _TIME_EPS else 0)
+    n = int(math.floor(t_end / every + TIME_EPS))
+    return n + 1 + (1 if t_end - round(n * every, 12) > TIME_EPS else 0)
 
 
 def _even(n: float) -> int:
@@ -208,7 +208,7 @@ def resource_estimate(cfg: Config) -> dict:
     if o.snapshot_times is not None:
         snapshots = len(set(o.snapshot_times))
     else:
-        snapshots = int(math.floor(cfg.time.t_end + _TIME_EPS))
+        snapshots = int(math.floor(cfg.time.t_end + TIME_EPS))
     slots = s.neighbour_capacity or _auto_neighbour_slots(s.h_over_dx)
     frame_h, frame_w = _frame_shape(o.frame_height, c.width, c.height)
     pixels = frame_h * frame_w

@@ -22,7 +22,10 @@ from dataclasses import dataclass, field
 
 import yaml
 
-_TIME_EPS = 1e-9          # t*: as runner.EPS, the slack of the output-time grid
+# t*: output times closer than this are one time (the output grid, the schedule's events
+# in app/schedule.py, the default snapshots).  Far below any output interval (BOUNDS:
+# output.every >= 1e-4), far above the rounding of k * every (1e-15 relative).
+TIME_EPS = 1e-9
 
 
 def choice(default: str, **options: str):
@@ -170,7 +173,7 @@ class Config:
     def snapshot_times(self) -> list[float]:
         if self.output.snapshot_times is not None:
             return sorted(set(float(t) for t in self.output.snapshot_times))
-        return [float(k) for k in range(1, int(math.floor(self.time.t_end + _TIME_EPS)) + 1)]
+        return [float(k) for k in range(1, int(math.floor(self.time.t_end + TIME_EPS)) + 1)]
 
     def derived(self) -> "Derived":
         return Derived.from_config(self)

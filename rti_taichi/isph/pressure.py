@@ -46,7 +46,6 @@ import taichi as ti
 from ..linalg.amg import VCycle, build_hierarchy
 from ..linalg.krylov import pcg
 from ..sph.kernel import kernel_f
-from ..sph.operators import divergence
 
 # A source that is uniform (e.g. the density term on a lattice at rest with g = 0)
 # projects onto the range of A as rounding noise, of the order of the machine epsilon
@@ -57,17 +56,32 @@ UNIFORM_SOURCE_RTOL = 1e-10
 
 
 @ti.kernel
-def _assemble_rows(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax: ti.f64,
-                   cols: ti.types.ndarray(), vals: ti.types.ndarray(),
-                   counts: ti.types.ndarray(), b: ti.types.ndarray()):
+def _assemble(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax: ti.f64,
+              indptr: ti.types.ndarray(), indices: ti.types.ndarray(),
+              data: ti.types.ndarray(), b: ti.types.ndarray()):
+    """The PPE rows straight into CSR arrays, one pass over each particle's neighbours.
+
+    Row i has n_nbr[i] + 1 slots (the diagonal first): its pattern is known from the
+    neighbour table before any value, so ``indptr`` is a prefix sum and every row is
+    written in place, in parallel.  A ghost whose source is already in the row (near a
+    wall) adds to that entry; the slots it leaves free are kept as explicit zeros on the
+    row's last column (SciPy and pyamg's smoothers add them as 0; the AMG hierarchy is
+    built on a proxy without zeros, amg.sparsified).  The corrective divergence of v*
+    (operators.divergence: sum_j (v*_j - v*_i) . (a grad W_ij) / psi_j) is accumulated
+    in the same loop as sum_ab a_ab G_ab with G = sum_j (v*_j - v*_i) (x) grad W_ij /
+    psi_j, so that each pair's kernel derivative is evaluated once."""
     n = st.n_fluid
+    ti.loop_config(serialize=True)  # a prefix sum: serial, O(n)
+    for i in range(n + 1):
+        if i == 0:
+            indptr[0] = 0
+        else:
+            indptr[i] = indptr[i - 1] + st.n_nbr[i - 1] + 1
     for i in range(n):
         vi = 1.0 / st.psi[i]
-        div = divergence(st, st.vstar, i, h)
-        st.div[i] = div
-        source = div / dt + relax * (psi0 - st.psi[i]) / (psi0 * dt * dt)
-        rhs = -vi / (2.0 * st.lap_norm[i]) * source
-        cols[i, 0] = i
+        start = indptr[i]
+        g = ti.Matrix.zero(ti.f64, 2, 2)
+        ghost_rhs = 0.0
         diag = 0.0
         cnt = 1
         near_wall = 0
@@ -76,38 +90,41 @@ def _assemble_rows(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax
                 near_wall = 1
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
-            e = -vi / st.psi[j] * 2.0 / (st.rho[i] + st.rho[j]) * \
-                kernel_f((st.x[i] - st.x[j]).norm(), h)
+            xij = st.x[i] - st.x[j]
+            f = kernel_f(xij.norm(), h)
+            g += (st.vstar[j] - st.vstar[i]).outer_product(f * xij) / st.psi[j]
+            e = -vi / st.psi[j] * 2.0 / (st.rho[i] + st.rho[j]) * f
             col = st.src[j]
             if j >= n:
                 # ghost: p_g = p_src + rho_src v*_src . gdisp / dt
-                rhs += e * st.rho[col] * st.vstar[col].dot(st.gdisp[j]) / dt
+                ghost_rhs += e * st.rho[col] * st.vstar[col].dot(st.gdisp[j]) / dt
             if col != i:
                 diag += e
                 slot = cnt
                 if near_wall:
                     for q in range(1, cnt):
-                        if cols[i, q] == col:
+                        if indices[start + q] == col:
                             slot = q
                 if slot == cnt:
-                    cols[i, cnt] = col
-                    vals[i, cnt] = -e
+                    indices[start + cnt] = col
+                    data[start + cnt] = -e
                     cnt += 1
                 else:
-                    vals[i, slot] -= e
-        vals[i, 0] = diag
-        counts[i] = cnt
-        b[i] = rhs
-
-
-@ti.kernel
-def _compact(cols: ti.types.ndarray(), vals: ti.types.ndarray(), counts: ti.types.ndarray(),
-             indptr: ti.types.ndarray(), indices: ti.types.ndarray(), data: ti.types.ndarray()):
-    for i in range(counts.shape[0]):
-        start = indptr[i]
-        for q in range(counts[i]):
-            indices[start + q] = cols[i, q]
-            data[start + q] = vals[i, q]
+                    data[start + slot] -= e
+        c = st.corr[i]
+        div = 0.0
+        for a in ti.static(range(2)):
+            for bb in ti.static(range(2)):
+                div += c[a, bb] * g[a, bb]
+        st.div[i] = div
+        source = div / dt + relax * (psi0 - st.psi[i]) / (psi0 * dt * dt)
+        indices[start] = i
+        data[start] = diag
+        last = indices[start + cnt - 1]
+        for q in range(cnt, st.n_nbr[i] + 1):
+            indices[start + q] = last
+            data[start + q] = 0.0
+        b[i] = -vi / (2.0 * st.lap_norm[i]) * source + ghost_rhs
 
 
 @ti.kernel
@@ -142,9 +159,6 @@ class PressureSolver:
         self.maxiter = maxiter
         self.rebuild_every = rebuild_every
         self.rebuild_iters = rebuild_iters
-        self.cols = np.zeros((n, w), dtype=np.int32)
-        self.vals = np.zeros((n, w), dtype=np.float64)
-        self.counts = np.zeros(n, dtype=np.int32)
         self.b = np.zeros(n, dtype=np.float64)
         self.indptr = np.zeros(n + 1, dtype=np.int32)
         self.indices = np.zeros(n * w, dtype=np.int32)
@@ -156,9 +170,8 @@ class PressureSolver:
         self.last_iterations = 0
 
     def assemble(self, h: float, dt: float) -> sp.csr_matrix:
-        _assemble_rows(self.st, h, dt, self.psi0, self.relax, self.cols, self.vals, self.counts, self.b)
-        np.cumsum(self.counts, out=self.indptr[1:])
-        _compact(self.cols, self.vals, self.counts, self.indptr, self.indices, self.data)
+        _assemble(self.st, h, dt, self.psi0, self.relax, self.indptr, self.indices,
+                  self.data, self.b)
         nnz = int(self.indptr[-1])
         a = sp.csr_matrix((self.data[:nnz], self.indices[:nnz], self.indptr),
                           shape=(self.n, self.n), copy=False)

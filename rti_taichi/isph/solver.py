@@ -126,6 +126,7 @@ class StepInfo:
     ppe_iterations: int
     ppe_residual: float
     ppe_converged: bool
+    landed: bool = False   # the last step to the t_stop it was given (an output time)
 
 
 @dataclass
@@ -189,8 +190,9 @@ class Simulation:
         """{limit: dt (s)} at the current state (:func:`timestep.limits`)."""
         return timestep.limits(self.d, self.cfg.solver, self.max_speed, self.max_acc)
 
-    def choose_dt(self, t_stop: float) -> tuple[float, str]:
-        """(dt, its limit), landing exactly on ``t_stop`` (:func:`timestep.choose`)."""
+    def choose_dt(self, t_stop: float) -> tuple[float, str, bool]:
+        """(dt, its limit, landed), landing exactly on ``t_stop``
+        (:func:`timestep.choose`)."""
         return timestep.choose(self.d, self.cfg.solver, self.max_speed, self.max_acc,
                                t_stop - self.t)
 
@@ -270,7 +272,7 @@ class Simulation:
             t0 = time.perf_counter()
             self.reorder()
             self.timers.neighbours += time.perf_counter() - t0
-        dt, limit = self.choose_dt(t_stop)
+        dt, limit, landed = self.choose_dt(t_stop)
         predict_positions(st, dt)
         self.refresh_geometry()
         t0 = time.perf_counter()
@@ -314,7 +316,8 @@ class Simulation:
         self.step_count += 1
         self.max_speed, self.max_acc = float(self._ext[0]), float(self._ext[1])
         self.ppe_failures = 0 if info.converged else self.ppe_failures + 1
-        self.last = StepInfo(dt, limit, info.iterations, info.residual, info.converged)
+        self.last = StepInfo(dt, limit, info.iterations, info.residual, info.converged,
+                             landed)
         self.check_health()
         return self.last
 
@@ -377,3 +380,18 @@ class Simulation:
         self.max_acc = float(state["max_acc"])
         self.ppe_failures = int(state["ppe_failures"])
         self.ppe.restore(state["ppe"])
+
+    # ------------------------------------------------------------------ end
+    def close(self) -> None:
+        """End the simulation (idempotent; the object is unusable afterwards): its
+        particle state and neighbour grid go back to the pool of idle fields
+        (sph/particles.py), where the next simulation of the same shape finds them
+        with their kernels compiled.  The run loop calls it when a run ends, however
+        it ends, so that many runs in one process (the Python API, a notebook) keep
+        the memory flat.  Host arrays taken before (fluid_arrays, get_state) stay."""
+        grid, st = getattr(self, "grid", None), getattr(self, "st", None)
+        self.grid = self.st = None  # a use after close fails here, not in another run
+        if grid is not None:
+            grid.close()
+        if st is not None:
+            st.close()

@@ -68,10 +68,12 @@ def limits(d, s, max_speed: float, max_acc: float) -> dict:
     return lim
 
 
-def choose(d, s, max_speed: float, max_acc: float, remaining: float) -> tuple[float, str]:
-    """(dt, the name of the limit that set it): the smallest limit, or the fixed step,
-    shortened so that ``remaining`` seconds to the next output time are covered by
-    equal steps (the run lands exactly on every output time)."""
+def choose(d, s, max_speed: float, max_acc: float,
+           remaining: float) -> tuple[float, str, bool]:
+    """(dt, the name of the limit that set it, landed): the smallest limit, or the fixed
+    step, shortened so that ``remaining`` seconds to the next output time are covered by
+    equal steps; ``landed`` when this step is the last of them (the run is then at the
+    output time: the schedule's event is reached, app/schedule.py)."""
     if s.dt_fixed is not None:
         dt, name = s.dt_fixed * d.time_unit, "fixed"
     else:
@@ -79,9 +81,9 @@ def choose(d, s, max_speed: float, max_acc: float, remaining: float) -> tuple[fl
         name = min(lim, key=lim.get)
         dt = lim[name]
     if remaining <= 0:
-        return dt, name
+        return dt, name, False
     n = max(1, math.ceil(remaining / dt - STEP_COUNT_SLACK))
-    return remaining / n, name
+    return remaining / n, name, n == 1
 
 
 def max_substeps(s) -> int:
