@@ -42,6 +42,29 @@ def test_gradient_of_linear_field_is_exact_everywhere():
         assert err[mask].max() < 1e-10
 
 
+def test_fused_correction_and_gradient_equal_the_separate_kernels():
+    """operators.correction_and_gradient (the time step's one pass) gives the correction,
+    d/D_i and the corrective gradient of correction_tensor + gradient to rounding, on a
+    disordered particle set with walls and corners."""
+    sim = make_sim("resolution.nx=24")
+    jitter(sim, 0.2)
+    st = sim.st
+    pos = all_positions(sim)
+    set_scalar(st.p, np.sin(3 * pos[:, 0]) * pos[:, 1] ** 2, st.cap)
+    grad = ti.Vector.field(2, ti.f64, st.n_fluid)
+    operators.correction_tensor(st, sim.h)
+    corr, lap_norm = st.corr.to_numpy(), st.lap_norm.to_numpy()
+    operators.gradient_field(st, st.p, grad, sim.h)
+    separate = grad.to_numpy()
+    st.corr.fill(0.0)
+    st.lap_norm.fill(0.0)
+    operators.correction_and_gradient(st, sim.h, st.p, grad)
+    scale = np.abs(separate).max()
+    assert np.abs(grad.to_numpy() - separate).max() < 1e-13 * scale
+    assert np.abs(st.corr.to_numpy() - corr).max() < 1e-13 * np.abs(corr).max()
+    assert np.array_equal(st.lap_norm.to_numpy(), lap_norm)
+
+
 def test_ppe_laplacian_of_quadratic_field():
     sim = make_sim("resolution.nx=30")
     sim.refresh_geometry()

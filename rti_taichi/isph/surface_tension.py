@@ -38,18 +38,34 @@ CURVATURE_DET_MIN = 1e-3
 CURVATURE_TRACE_MIN = 1e-6
 
 
+@ti.func
+def _flag(st: ti.template(), i: ti.i32, h: ti.f64, threshold: ti.f64):
+    """The interface flag and the unit normal of eq. (13) of particle i from st.grad_c
+    (grad C~, 1/m): on the interface where |grad C~| h > threshold
+    (solver.interface_threshold)."""
+    g = st.grad_c[i]
+    gn = g.norm()
+    st.interface[i] = 0
+    st.normal[i] = ti.Vector([0.0, 0.0])
+    if gn * h > threshold:
+        st.interface[i] = 1
+        st.normal[i] = g / gn
+
+
 @ti.kernel
 def interface_normals(st: ti.template(), h: ti.f64, threshold: ti.f64):
     """grad C~ (1/m) by eq. (5), the interface flag and the unit normal, eq. (13)."""
     for i in range(st.n_fluid):
-        g = gradient(st, st.smooth_colour, i, h)
-        st.grad_c[i] = g
-        gn = g.norm()
-        st.interface[i] = 0
-        st.normal[i] = ti.Vector([0.0, 0.0])
-        if gn * h > threshold:
-            st.interface[i] = 1
-            st.normal[i] = g / gn
+        st.grad_c[i] = gradient(st, st.smooth_colour, i, h)
+        _flag(st, i, h, threshold)
+
+
+@ti.kernel
+def flag_interface(st: ti.template(), h: ti.f64, threshold: ti.f64):
+    """The flags and normals of :func:`interface_normals` from a grad C~ already in
+    st.grad_c (the time step's: operators.correction_and_gradient)."""
+    for i in range(st.n_fluid):
+        _flag(st, i, h, threshold)
 
 
 @ti.kernel

@@ -184,6 +184,9 @@ def render_box(xs: _f64_1, ys: _f64_1, ps: _f64_1, vs: _f64_1,
                lut: _f64_2, pal: _f64_2, wtab: _f64_1,
                fbuf: _f64_2, pbuf: _f64_2, wbuf: _f64_2, dbuf: _f64_2, mbuf: _i32_2,
                img: _u8_3):
+    # (~150 lines: one kernel on purpose -- the discs, the field and the isolines of a
+    # pixel row read the same cell range of particles while it is in cache; split into
+    # kernels, each part would pass over the particles again)
     """Box image: discs on the left half, banded Shepard field on the right half.
 
     Parallel over pixel rows (a row belongs to one thread: no atomics).  Discs: the

@@ -43,12 +43,25 @@ def number_density(st: ti.template(), h: ti.f64):
         st.smooth_colour[i] = num / s
 
 
+@ti.func
+def _finish_correction(st: ti.template(), i: ti.i32, m: mat, d_i: ti.f64) -> mat:
+    """Store (and return) the correction of eq. (5) and d/D_i from the moment sums of
+    particle i: m = sum_j (x_j - x_i) (x) grad W_ij / psi_j, d_i = -sum_j F_ij r_ij^2 /
+    psi_j.  Near singular (|det m| <= twins.MOMENT_DET_MIN, a particle with too few
+    neighbours, e.g. flung into a gap) the uncorrected gradient is used; D_i is floored
+    at twins.LAP_NORM_D_MIN."""
+    corr = ti.Matrix.identity(ti.f64, DIM)
+    if ti.abs(m.determinant()) > MOMENT_DET_MIN:
+        corr = m.transpose().inverse()
+    st.corr[i] = corr
+    st.lap_norm[i] = DIM / ti.max(d_i, LAP_NORM_D_MIN)
+    return corr
+
+
 @ti.kernel
 def correction_tensor(st: ti.template(), h: ti.f64):
     """The inverse of the transposed moment matrix of eq. (5), and d/D_i for the
-    second derivatives.  Where the moment matrix is near singular (a particle with too
-    few neighbours, e.g. flung into a gap: |det| <= twins.MOMENT_DET_MIN) the uncorrected
-    gradient is used instead; D_i is floored at twins.LAP_NORM_D_MIN."""
+    second derivatives (see :func:`_finish_correction`)."""
     for i in range(st.n_fluid):
         m = ti.Matrix.zero(ti.f64, DIM, DIM)
         d_i = 0.0
@@ -57,15 +70,30 @@ def correction_tensor(st: ti.template(), h: ti.f64):
             xij = st.x[i] - st.x[j]
             r = xij.norm()
             f = kernel_f(r, h) / st.psi[j]
-            gw = f * xij
-            m += (-xij).outer_product(gw)
+            m += (-xij).outer_product(f * xij)
             d_i -= f * r * r
-        det = m.determinant()
-        corr = ti.Matrix.identity(ti.f64, DIM)
-        if ti.abs(det) > MOMENT_DET_MIN:
-            corr = m.transpose().inverse()
-        st.corr[i] = corr
-        st.lap_norm[i] = DIM / ti.max(d_i, LAP_NORM_D_MIN)
+        _finish_correction(st, i, m, d_i)
+
+
+@ti.kernel
+def correction_and_gradient(st: ti.template(), h: ti.f64, field: ti.template(),
+                            out: ti.template()):
+    """correction_tensor and the corrective gradient of the scalar ``field`` (eq. (5),
+    as :func:`gradient`) into ``out``, in one pass over each particle's neighbours: the
+    gradient's sum does not need the correction, only its last step does."""
+    for i in range(st.n_fluid):
+        m = ti.Matrix.zero(ti.f64, DIM, DIM)
+        d_i = 0.0
+        g = ti.Vector.zero(ti.f64, DIM)
+        for k in range(st.n_nbr[i]):
+            j = st.nbr[i, k]
+            xij = st.x[i] - st.x[j]
+            r = xij.norm()
+            f = kernel_f(r, h) / st.psi[j]
+            m += (-xij).outer_product(f * xij)
+            d_i -= f * r * r
+            g += (field[j] - field[i]) * f * xij
+        out[i] = _finish_correction(st, i, m, d_i) @ g
 
 
 @ti.func
