@@ -12,3 +12,24 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # The one version number: pyproject.toml reads it at build time ([tool.setuptools.dynamic]),
 # ``rti-taichi --version`` prints it.
 __version__ = "0.2.0"
+
+# The Python API (rti_taichi/app/api.py), loaded on first use: ``import rti_taichi``
+# stays light (no NumPy, no Taichi) for the command line's start-up.
+_API = {"load_case": "rti_taichi.app.api", "run": "rti_taichi.app.api",
+        "load_run": "rti_taichi.app.api", "RunResult": "rti_taichi.app.api",
+        "ConfigError": "rti_taichi.config", "RunFolderError": "rti_taichi.io.runfolder",
+        "DataError": "rti_taichi.io.output"}
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name):
+    if name in _API:
+        import importlib
+        value = getattr(importlib.import_module(_API[name]), name)
+        globals()[name] = value   # once: later lookups are plain attributes
+        return value
+    raise AttributeError(f"module 'rti_taichi' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_API))

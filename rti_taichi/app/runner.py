@@ -281,6 +281,11 @@ class Run:
             return code
         finally:
             self._restore_signals()
+            sim, self.sim = getattr(self, "sim", None), None
+            if sim is not None:
+                # its fields back to the pool (sph/particles.py): many runs in one
+                # process (the Python API, a notebook) keep the memory flat
+                sim.close()
 
     def _drain_quietly(self) -> str:
         """Wait for the writer; an output error becomes text for summary.json's reason
@@ -326,7 +331,7 @@ class Run:
             if self._finished(state):
                 return EXIT_OK
         init_taichi()
-        sim = Simulation(cfg)
+        sim = self.sim = Simulation(cfg)
         self.frame_index = 0
         if self.resume:
             if len(state["x"]) != sim.st.n_fluid:

@@ -208,8 +208,9 @@ class Simulation:
         t0 = time.perf_counter()
         operators.number_density(st, h)      # psi and the smoothed colour
         boundary.fill_ghost_scalars(st)
-        operators.correction_tensor(st, h)
-        surface_tension.interface_normals(st, h, self.cfg.solver.interface_threshold)
+        # the correction and grad C~ in one pass (their neighbour sums are independent)
+        operators.correction_and_gradient(st, h, st.smooth_colour, st.grad_c)
+        surface_tension.flag_interface(st, h, self.cfg.solver.interface_threshold)
         boundary.fill_ghost_scalars(st)
         if self.d.sigma > 0:
             surface_tension.curvature(st, h)

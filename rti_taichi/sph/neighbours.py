@@ -9,27 +9,69 @@ import math
 
 import taichi as ti
 
-from .particles import ParticleState
+from .particles import ParticleState, zero_fields
 
 
 class NeighbourOverflow(RuntimeError):
     pass
 
 
+def _shape(width: float, height: float, reach: float) -> tuple[int, int, float]:
+    """(cells across, cells up, cell size (m)): a grid's size, and every number about it
+    that its kernel compiles in as a constant."""
+    reach = float(reach)
+    return (int(math.ceil((width + 2 * reach) / reach)) + 1,
+            int(math.ceil((height + 2 * reach) / reach)) + 1, reach)
+
+
 @ti.data_oriented
 class NeighbourGrid:
+    def __new__(cls, st: ParticleState, width: float, height: float, reach: float):
+        # the grid that an earlier simulation on the same (pooled) state closed, when
+        # the box is the same: its kernel is found compiled (see particles._IdlePool)
+        shape = _shape(width, height, reach)
+        self = st._idle_grids.pop(shape, None)
+        if self is None:
+            self = super().__new__(cls)
+            self._tree = None
+        self._shape = shape
+        return self
+
     def __init__(self, st: ParticleState, width: float, height: float, reach: float):
-        self.reach = float(reach)
+        if self._tree is not None:  # from the pool: back to the state of new fields
+            zero_fields(self)
+            return
+        self.ncx, self.ncy, self.reach = self._shape
         self.origin = -self.reach
-        self.ncx = int(math.ceil((width + 2 * reach) / reach)) + 1
-        self.ncy = int(math.ceil((height + 2 * reach) / reach)) + 1
         ncell = self.ncx * self.ncy
-        self.cell_count = ti.field(ti.i32, ncell)
-        self.cell_start = ti.field(ti.i32, ncell + 1)
-        self.cell_fill = ti.field(ti.i32, ncell)
-        self.cell_list = ti.field(ti.i32, st.cap)
-        self.pcell = ti.field(ti.i32, st.cap)
+        # a tree of its own, freed by destroy() (see ParticleState)
+        fb = ti.FieldsBuilder()
+        sizes = (ncell, ncell + 1, ncell, st.cap, st.cap)
+        self._fields = [ti.field(ti.i32) for _ in sizes]
+        for field, size in zip(self._fields, sizes):
+            fb.dense(ti.i, size).place(field)
+        self.cell_count, self.cell_start, self.cell_fill, self.cell_list, self.pcell = \
+            self._fields
+        self.nbytes = 4 * sum(sizes)
+        self._tree = fb.finalize()
+        zero_fields(self)  # compiled now, not in the next run (see ParticleState)
         self.st = st
+
+    def close(self) -> None:
+        """End a simulation's use of the grid (idempotent): it is kept with its particle
+        state for the next simulation of the same box, or freed if the state is."""
+        if self._tree is None or self in self.st._idle_grids.values():
+            return
+        if self.st._tree is None:
+            self.destroy()
+        else:
+            self.st._idle_grids[self._shape] = self
+
+    def destroy(self) -> None:
+        """Free the fields; the grid is unusable afterwards."""
+        tree, self._tree = self._tree, None
+        if tree is not None:
+            tree.destroy()
 
     @ti.func
     def cell_of(self, x: ti.math.vec2) -> ti.math.ivec2:

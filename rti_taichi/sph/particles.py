@@ -3,6 +3,11 @@
 Indices ``[0, n_fluid)`` are fluid particles; ``[n_fluid, n_fluid + n_ghost)`` are the
 MBT mirror (or periodic image) particles rebuilt every step by :mod:`boundary`.  Ghosts
 live in the same arrays so that every loop over neighbours treats them alike.
+
+A state's fields are one SNode tree of their own.  When its simulation ends
+(``Simulation.close``) the state goes to :data:`IDLE`, and the next simulation of the same
+shape takes it again, zeroed, with its kernels already compiled: many runs in one process
+keep the memory flat (see :class:`_IdlePool`; ``IDLE.clear()`` frees what it holds).
 """
 
 import math
@@ -20,6 +25,74 @@ def ghost_capacity(nx: int, ny: int, h_over_dx: float) -> int:
     plus the four corner blocks, plus periodic images of the bottom/top ghosts."""
     band = int(math.ceil(SUPPORT * h_over_dx)) + 2
     return 2 * band * (nx + ny) + 8 * band * band + 2 * band * band
+
+
+def _shape(n_fluid: int, nx: int, ny: int, h_over_dx: float, nbr_capacity: int = 0):
+    """(n_fluid, ghost capacity, neighbour capacity): what sizes a state's fields, and
+    every number about it that a kernel compiles in as a constant."""
+    return (int(n_fluid), ghost_capacity(nx, ny, h_over_dx),
+            int(nbr_capacity) or neighbour_capacity(h_over_dx))
+
+
+class _IdlePool:
+    """The field owners (particle states and their neighbour grids) that ended
+    simulations handed back, for the next simulation of the same shape.
+
+    Why not simply free them: Taichi compiles a kernel anew for every new field it is
+    given, and keeps every compiled kernel until the process ends (several MB for a
+    simulation's kernels, far more than the fields of a small case), and destroying
+    a tree makes it drop and recompile all kernels.  A state taken again from here keeps
+    its fields, so its kernels are found compiled: ten runs of one case in a process
+    cost the memory of one.  Past ``budget`` bytes of idle fields, the least recently
+    used are destroyed, and past ``max_items`` states (Taichi has room for 512 trees
+    in a process, and each state takes two, with its grid)."""
+
+    def __init__(self, budget: int, max_items: int):
+        self.budget, self.max_items = budget, max_items
+        self.items: list = []   # (shape, owner), least recently used first
+
+    def take(self, shape):
+        for k, (s, owner) in enumerate(self.items):
+            if s == shape:
+                del self.items[k]
+                owner._idle = False
+                return owner
+        return None
+
+    def put(self, shape, owner) -> None:
+        owner._idle = True
+        self.items.append((shape, owner))
+        while len(self.items) > self.max_items or \
+                sum(o.held_bytes() for _, o in self.items) > self.budget:
+            _, old = self.items.pop(0)
+            old.destroy()
+
+    def clear(self) -> None:
+        """Free every idle state."""
+        while self.items:
+            self.items.pop(0)[1].destroy()
+
+
+# a budget well above the small cases that are run many times in one process (a 60x120
+# case takes about 6 MB), far below the memory of a machine that runs the large ones;
+# a notebook or a study runs a few shapes, not eight
+IDLE = _IdlePool(budget=256 << 20, max_items=8)
+
+
+@ti.kernel
+def zero_fields(owner: ti.template()):
+    """Every field of ``owner._fields`` set to zero, as new fields are: one kernel for
+    all of them (``field.fill`` would compile one per field, and each compiled kernel
+    stays in memory)."""
+    for f in ti.static(owner._fields):
+        for I in ti.grouped(f):
+            # (not f[I] * 0: that keeps a NaN)
+            if ti.static(not hasattr(f, "m")):
+                f[I] = ti.cast(0, f.dtype)
+            elif ti.static(f.ndim == 1):
+                f[I] = ti.Vector.zero(f.dtype, f.n)
+            else:
+                f[I] = ti.Matrix.zero(f.dtype, f.n, f.m)
 
 
 # The per-particle fields (described in ParticleState): (shape of a value, over "all"
@@ -54,26 +127,86 @@ class ParticleState:
     src, refl, gdisp  ghost bookkeeping: source particle, reflected axes, mirror offset
     """
 
+    def __new__(cls, n_fluid: int, nx: int, ny: int, h_over_dx: float,
+                nbr_capacity: int = 0):
+        # an idle state of this very shape (closed by an earlier simulation) is taken
+        # again, see _IdlePool; otherwise a new one is built by __init__
+        shape = _shape(n_fluid, nx, ny, h_over_dx, nbr_capacity)
+        self = IDLE.take(shape)
+        if self is None:
+            self = super().__new__(cls)
+            self._tree, self._idle = None, False
+        self._shape = shape
+        return self
+
     def __init__(self, n_fluid: int, nx: int, ny: int, h_over_dx: float,
                  nbr_capacity: int = 0):
-        self.n_fluid = int(n_fluid)
-        self.ghost_cap = ghost_capacity(nx, ny, h_over_dx)
+        if self._tree is not None:  # from the pool: back to the state of new fields
+            self._zero()
+            return
+        self.n_fluid, self.ghost_cap, self.nbr_cap = self._shape
         self.cap = self.n_fluid + self.ghost_cap
-        self.nbr_cap = int(nbr_capacity) or neighbour_capacity(h_over_dx)
+        self._idle_grids = {}   # this state's closed neighbour grids (neighbours.py)
         n, cap = self.n_fluid, self.cap
-        make = {"vector": lambda m: ti.Vector.field(DIM, ti.f64, m),
-                "ivector": lambda m: ti.Vector.field(DIM, ti.i32, m),
-                "matrix": lambda m: ti.Matrix.field(DIM, DIM, ti.f64, m),
-                "scalar": lambda m: ti.field(ti.f64, m),
-                "int": lambda m: ti.field(ti.i32, m)}
+        # The fields of one simulation form one SNode tree of their own: fields placed
+        # under ti.root can never be freed.  Each field has a dense node of its own, as
+        # ti.field(shape=...) would give: the same memory layout.
+        fb = ti.FieldsBuilder()
+        # kind: (a new unplaced field, bytes of one value)
+        make = {"vector": (lambda: ti.Vector.field(DIM, ti.f64), 8 * DIM),
+                "ivector": (lambda: ti.Vector.field(DIM, ti.i32), 4 * DIM),
+                "matrix": (lambda: ti.Matrix.field(DIM, DIM, ti.f64), 8 * DIM * DIM),
+                "scalar": (lambda: ti.field(ti.f64), 8),
+                "int": (lambda: ti.field(ti.i32), 4)}
+        self._fields = []
+        self.nbytes = 0  # of all the fields (the pool's budget counts it)
+
+        def placed(kind, shape):
+            field = make[kind][0]()
+            if shape == ():
+                fb.place(field)
+            else:
+                fb.dense(ti.ij if len(shape) == 2 else ti.i, shape).place(field)
+            self._fields.append(field)
+            self.nbytes += math.prod(shape) * make[kind][1]
+            return field
+
         for kind, over, names in _FIELDS:
             for name in names.split():
-                setattr(self, name, make[kind](cap if over == "all" else n))
-        self.n_ghost = ti.field(ti.i32, ())
+                setattr(self, name, placed(kind, (cap if over == "all" else n,)))
+        self.n_ghost = placed("int", ())
         # neighbour table of fluid particles (ghosts need none)
-        self.nbr = ti.field(ti.i32, (n, self.nbr_cap))
-        self.n_nbr = ti.field(ti.i32, n)
-        self.nbr_overflow = ti.field(ti.i32, ())
+        self.nbr = placed("int", (n, self.nbr_cap))
+        self.n_nbr = placed("int", (n,))
+        self.nbr_overflow = placed("int", ())
+        self._tree = fb.finalize()  # allocated and zeroed here, like ti.field(shape=...)
+        # zeroed once more all the same: the kernel is compiled now, with the others,
+        # and not in the next run that takes this state from the pool
+        self._zero()
+
+    def held_bytes(self) -> int:
+        """Bytes of the fields, those of the idle grids kept with them included."""
+        return self.nbytes + sum(g.nbytes for g in self._idle_grids.values())
+
+    def _zero(self) -> None:
+        zero_fields(self)
+
+    def close(self) -> None:
+        """End this simulation's use of the fields (idempotent): they go to the pool of
+        idle states, for the next simulation of the same shape.  The object must not be
+        used afterwards (a later simulation may hold it)."""
+        if self._tree is not None and not getattr(self, "_idle", False):
+            IDLE.put(self._shape, self)
+
+    def destroy(self) -> None:
+        """Free the fields and those of this state's idle grids (the pool does, past its
+        budget)."""
+        for grid in self._idle_grids.values():
+            grid.destroy()
+        self._idle_grids = {}
+        tree, self._tree = self._tree, None
+        if tree is not None:
+            tree.destroy()
 
     # ------------------------------------------------------------ host access
     def load(self, x: np.ndarray, v: np.ndarray, colour: np.ndarray, rho: np.ndarray,
