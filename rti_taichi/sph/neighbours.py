@@ -1,6 +1,7 @@
 """Cell-linked-list neighbour search with a bounded neighbour table.
 
-Cells of size 3h (the kernel support) cover the box plus a margin of 3h for the ghosts.
+Cells of size 1.5h (half the kernel support, :data:`CELLS_PER_REACH`) cover the box plus
+a margin of 3h for the ghosts.
 Particles are counted per cell in parallel, then placed in index order by a serial pass,
 so every neighbour list comes out in the same order on every run (bit-reproducible sums).
 """
@@ -16,12 +17,21 @@ class NeighbourOverflow(RuntimeError):
     pass
 
 
+# Cells per kernel support: cells of reach / CELLS_PER_REACH, so a particle's candidates
+# are the (2 C + 1)^2 cells around its own.  With C = 2 that is 5 x 5 cells of 1.5h, an
+# area of 56 h^2 searched for the ~28 neighbours within 3h, against 81 h^2 with cells of
+# 3h (3 x 3); a row of the stencil is one contiguous range of the cell-sorted list.
+CELLS_PER_REACH = 2
+
+
 def _shape(width: float, height: float, reach: float) -> tuple[int, int, float]:
-    """(cells across, cells up, cell size (m)): a grid's size, and every number about it
-    that its kernel compiles in as a constant."""
+    """(cells across, cells up, reach (m)): a grid's size, and every number about it
+    that its kernel compiles in as a constant (the cells cover the box plus a margin of
+    one reach for the ghosts)."""
     reach = float(reach)
-    return (int(math.ceil((width + 2 * reach) / reach)) + 1,
-            int(math.ceil((height + 2 * reach) / reach)) + 1, reach)
+    cell = reach / CELLS_PER_REACH
+    return (int(math.ceil((width + 2 * reach) / cell)) + 1,
+            int(math.ceil((height + 2 * reach) / cell)) + 1, reach)
 
 
 @ti.data_oriented
@@ -42,6 +52,7 @@ class NeighbourGrid:
             zero_fields(self)
             return
         self.ncx, self.ncy, self.reach = self._shape
+        self.cell = self.reach / CELLS_PER_REACH
         self.origin = -self.reach
         ncell = self.ncx * self.ncy
         # a tree of its own, freed by destroy() (see ParticleState)
@@ -75,8 +86,8 @@ class NeighbourGrid:
 
     @ti.func
     def cell_of(self, x: ti.math.vec2) -> ti.math.ivec2:
-        cx = ti.cast(ti.floor((x[0] - self.origin) / self.reach), ti.i32)
-        cy = ti.cast(ti.floor((x[1] - self.origin) / self.reach), ti.i32)
+        cx = ti.cast(ti.floor((x[0] - self.origin) / self.cell), ti.i32)
+        cy = ti.cast(ti.floor((x[1] - self.origin) / self.cell), ti.i32)
         return ti.Vector([ti.min(ti.max(cx, 0), self.ncx - 1),
                           ti.min(ti.max(cy, 0), self.ncy - 1)])
 
@@ -108,18 +119,19 @@ class NeighbourGrid:
             xi = st.x[i]
             ci = self.cell_of(xi)
             cnt = 0
-            for dy in ti.static(range(-1, 2)):
-                for dx in ti.static(range(-1, 2)):
-                    cx = ci[0] + dx
-                    cy = ci[1] + dy
-                    if 0 <= cx < self.ncx and 0 <= cy < self.ncy:
-                        c = cy * self.ncx + cx
-                        for k in range(self.cell_start[c], self.cell_start[c + 1]):
-                            j = self.cell_list[k]
-                            if j != i and (st.x[j] - xi).norm_sqr() < r2:
-                                if cnt < st.nbr_cap:
-                                    st.nbr[i, cnt] = j
-                                cnt += 1
+            lo = ti.max(ci[0] - CELLS_PER_REACH, 0)
+            hi = ti.min(ci[0] + CELLS_PER_REACH, self.ncx - 1)
+            for dy in ti.static(range(-CELLS_PER_REACH, CELLS_PER_REACH + 1)):
+                cy = ci[1] + dy
+                if 0 <= cy < self.ncy:
+                    row = cy * self.ncx
+                    # the cells lo..hi of this row are consecutive in cell_list
+                    for k in range(self.cell_start[row + lo], self.cell_start[row + hi + 1]):
+                        j = self.cell_list[k]
+                        if j != i and (st.x[j] - xi).norm_sqr() < r2:
+                            if cnt < st.nbr_cap:
+                                st.nbr[i, cnt] = j
+                            cnt += 1
             st.n_nbr[i] = ti.min(cnt, st.nbr_cap)
             ti.atomic_max(st.nbr_overflow[None], cnt)
         return st.nbr_overflow[None]

@@ -1,0 +1,34 @@
+"""The cell-list neighbour search (sph/neighbours.py) against a brute-force k-d tree."""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from rti_taichi.sph.neighbours import NeighbourOverflow
+from tests.helpers import all_positions, jitter, make_sim
+
+
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_lists_are_exactly_the_particles_within_the_support(sides):
+    """Every fluid particle's list holds each particle (fluid or ghost) closer than 3h
+    but itself, once, in the order of the cells (deterministic); on a disordered set so
+    that particles sit anywhere in their cells."""
+    sim = make_sim("resolution.nx=24", f"case.sides={sides}")
+    jitter(sim, 0.3)
+    sim.refresh_geometry()
+    st = sim.st
+    pos = all_positions(sim)
+    nbr, count = st.nbr.to_numpy(), st.n_nbr.to_numpy()
+    pairs = cKDTree(pos).query_ball_point(pos[: st.n_fluid], sim.reach * (1 - 1e-12))
+    for i, expected in enumerate(pairs):
+        got = nbr[i, : count[i]]
+        assert len(set(got)) == len(got)
+        assert set(got) == set(expected) - {i}
+    first = nbr.copy()
+    sim.grid.build()
+    assert np.array_equal(st.nbr.to_numpy(), first)
+
+
+def test_overflow_is_a_clear_error():
+    sim = make_sim("resolution.nx=16", "solver.neighbour_capacity=10")
+    with pytest.raises(NeighbourOverflow, match="raise solver.neighbour_capacity"):
+        sim.refresh_geometry()
