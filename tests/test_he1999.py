@@ -6,8 +6,8 @@ Slow: the full comparison, ``python -m pytest -m slow tests/test_he1999.py``: on
 128 x 512 particles to t* = 4.99 (about 6 minutes on 2 cores), shared by three tests:
 both tips to the table's end within the issue's tolerance, 0.02 of the table's height
 (its domain is 1 m = 4 H tall, so 0.08 H); within the stricter 0.02 H up to t* = 1; and
-to the end within 0.02 H (xfail, strict: the spike lags after t* = 3.25, by 0.064 H at
-the end)."""
+to the end within 0.02 H of the grid solver Gerris on the same case (the table's late
+spike is 0.064 H below both solvers: reported, not asserted)."""
 import json
 import math
 import os
@@ -21,7 +21,7 @@ import pytest
 from rti_taichi.analysis import interface as itf
 from rti_taichi.config import load_config
 from rti_taichi.app.studies import HE_TOLERANCE, HE_TOLERANCE_STRICT, crossings_at_x
-from rti_taichi.analysis.theory import atwood, load_he1999
+from rti_taichi.analysis.theory import atwood, load_he1999, load_he1999_gerris
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "configs" / "rti_he1999.yaml"
@@ -127,16 +127,32 @@ def test_he1999_tips_match_the_table(he1999_study):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "known disagreement at nx = 128 (128 x 512) under the stricter reading 0.02 H: both "
-    "tips follow the table within 0.02 H up to t* = 3.25, the bubble to the end (0.0095 H); "
-    "the spike then lags, 0.064 H at t* = 4.99 (the table 0.256 H against our 0.320 H; "
-    "96 x 384: 0.056 H). Lethe's VOF solution of the case shows the same growing spike gap (its "
-    "example's documentation). strict: passing would flag the change."))
-def test_he1999_tips_match_the_table_to_0p02_H(he1999_study):
+def test_he1999_tips_match_the_grid_solver(he1999_study):
+    """The independent judge (issue 19): the same case in the grid VOF solver Gerris at
+    128 cells per H (rti_taichi/analysis/data/he1999_gerris.csv, from ``rti-taichi peer
+    gerris``), tips measured the table's way, at every 0.25 t* to the end.  Bound: the
+    larger of 0.02 H and Gerris' own change from 64 to 128 cells per H (0.0107 H): 0.02 H.
+    Measured with nx = 128: spike 0.015 H (t* = 3.25), bubble 0.018 H (t* = 4.99).
+
+    The table is reported, not asserted, under the stricter 0.02 H: both solvers put the
+    late spike above it by about the same amount (ours 0.064 H, Gerris 0.064 H at
+    t* = 4.99), so the table, not the SPH solution, is the outlier there."""
     out, num = he1999_study
-    msg = f"{_worst(num, 'd_spike')}, {_worst(num, 'd_bubble')}; see {out / 'report.md'}"
-    assert num["max_d_spike"] <= TOL_STRICT and num["max_d_bubble"] <= TOL_STRICT, msg
+    g = load_he1999_gerris()
+    level_change = max(np.abs(g["y_spike_L6"] - g["y_spike_L7"]).max(),
+                       np.abs(g["y_bubble_L6"] - g["y_bubble_L7"]).max())
+    bound = max(TOL_STRICT, level_change)
+    ours = {round(r["t_star"], 5): r for r in num["rows"]}
+    worst_s = worst_b = (0.0, None)
+    for k, t in enumerate(g["t_star"]):
+        r = ours.get(round(float(t), 5))
+        assert r is not None, f"no tips of ours at t* = {t:g}"
+        ds, db = abs(r["y_spike"] - g["y_spike_L7"][k]), abs(r["y_bubble"] - g["y_bubble_L7"][k])
+        worst_s, worst_b = max(worst_s, (ds, t)), max(worst_b, (db, t))
+    table = f"against the table: {_worst(num, 'd_spike')}, {_worst(num, 'd_bubble')}"
+    print(f"\nagainst Gerris L7: spike {worst_s[0]:.4f} H (t* = {worst_s[1]:g}), bubble "
+          f"{worst_b[0]:.4f} H (t* = {worst_b[1]:g}), bound {bound:.4f} H; {table}")
+    assert worst_s[0] <= bound and worst_b[0] <= bound, f"see {out / 'report.md'}"
 
 
 @pytest.mark.slow

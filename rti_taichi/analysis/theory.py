@@ -26,6 +26,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 _HE1999_CSV = Path(__file__).with_name("data") / "he1999.csv"
+_HE1999_GERRIS_CSV = Path(__file__).with_name("data") / "he1999_gerris.csv"
 
 
 def atwood(rho_h: float, rho_l: float) -> float:
@@ -292,3 +293,16 @@ def load_he1999(path: str | Path | None = None):
     data = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
     table = dict(zip(columns, data.T))
     return table["t_star"], table["y_bubble"], table["y_spike"]
+def load_he1999_gerris(path: str | Path | None = None) -> dict[str, np.ndarray]:
+    """The He et al. (1999) case run by the grid VOF solver Gerris at levels 6 and 7 (64
+    and 128 cells per H at the interface; data/he1999_gerris.csv, made by
+    benchmarks/he1999_gerris.py from two ``rti-taichi peer gerris`` runs): {column:
+    array} with t_star and the table's tips measured the table's way, ``y_spike_L6``,
+    ``y_bubble_L6``, ``y_spike_L7``, ``y_bubble_L7``, in units of H."""
+    lines = [ln for ln in Path(path or _HE1999_GERRIS_CSV).read_text().splitlines()
+             if ln.strip() and not ln.lstrip().startswith("#")]
+    columns = [c.strip() for c in lines[0].split(",")]
+    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
+    return dict(zip(columns, data.T))
+
+

@@ -39,7 +39,7 @@ from ..config import ALL_KEYS, Config, ConfigError, load_config, validate
 from ..config.loading import _merge, _unknown, overrides_to_dict, parse_override
 from ..io import output
 from ..io.output import DataError
-from ..io.runfolder import RunFolderError, prepare_folder, read_marker, resolve
+from ..io.runfolder import RunFolderError, prepare_folder, require_run_folder, resolve
 
 # A video larger than this is linked from the notebook, not embedded in it: base64 makes
 # it a third larger again, and the notebook file carries it.
@@ -304,11 +304,7 @@ def load_run(folder: str | os.PathLike) -> RunResult:
     run`` wrote).  RunFolderError (one line) if ``folder`` is not a run folder of this
     program or its run has not ended (no summary.json); DataError for a damaged file."""
     given = Path(folder).expanduser()
-    if not given.is_dir():
-        raise RunFolderError(f"{given} is not a folder (load_run takes a run folder)")
-    if read_marker(given) is None:
-        raise RunFolderError(f"{given} is not a run folder of rti-taichi (no "
-                             f"{output.MARKER})")
+    require_run_folder(given, given, "load_run: ")
     real = resolve(given)
     summary_path = real / "summary.json"
     if not summary_path.is_file():

@@ -71,13 +71,15 @@ def _add_run(sub):
                         "lists them); default: the benchmark, from the built-in defaults")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key (dotted path, YAML value); repeatable")
-    p.add_argument("--output", "-o", help="run folder (overrides output.dir)")
+    output_option(p, "run folder (overrides output.dir)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue RUN_DIR from its last checkpoint")
     p.add_argument("--no-render", action="store_true", help="no frames and no video")
     p.add_argument("--dry-run", action="store_true",
                    help="validate, print the derived quantities and exit")
     p.add_argument("--quiet", action="store_true", help="no resolved config, no progress bar")
+    from .live import add_arguments
+    add_arguments(p)
 
 
 def cmd_run(args) -> int:
@@ -118,20 +120,24 @@ def cmd_run(args) -> int:
         print(cfg.to_yaml())
         print(dry_run_report(cfg))
         return 0
-    lock = prepare_folder(run_dir, args.overwrite, bool(args.resume))
-    run_dir = resolve(run_dir)
-    if args.quiet:
-        cfg.output.progress = False
-    else:
-        print("# resolved configuration")
-        print(cfg.to_yaml())
-    with lock:  # the folder is this run's until it ends
-        try:
-            return Run(cfg, run_dir, resume=bool(args.resume),
-                       render=not args.no_render).execute()
-        except OSError as exc:
-            return _fail(f"{_os_message(exc)}; the run stopped, its last checkpoint is "
-                         f"kept: continue with --resume {run_dir}", EXIT_ENVIRONMENT)
+    from . import live
+    # the live view binds its port first: a taken port is refused before the folder changes
+    with live.session(args, cfg, run_dir, resume=bool(args.resume)) as view:
+        lock = prepare_folder(run_dir, args.overwrite, bool(args.resume))
+        run_dir = resolve(run_dir)
+        if args.quiet:
+            cfg.output.progress = False
+        else:
+            print("# resolved configuration")
+            print(cfg.to_yaml())
+        with lock:  # the folder is this run's until it ends
+            try:
+                code = Run(cfg, run_dir, resume=bool(args.resume), render=not args.no_render,
+                           observers=view.observers).execute()
+            except OSError as exc:
+                return _fail(f"{_os_message(exc)}; the run stopped, its last checkpoint is "
+                             f"kept: continue with --resume {run_dir}", EXIT_ENVIRONMENT)
+        return view.linger(code)
 
 
 def case_file(arg: str | None) -> str | Path | None:
@@ -189,24 +195,28 @@ def cmd_render(args) -> int:
     return run(args)
 
 
-def cmd_figure(args) -> int:
-    from .figures import cmd_figure as run
-    return run(args)
+def output_option(p, help: str) -> None:
+    """``--output/-o DIR``, the folder of a command that writes one (run, sweep, peer,
+    compare): one spelling everywhere."""
+    p.add_argument("--output", "-o", metavar="DIR", help=help)
 
 
-def cmd_demo(args) -> int:
-    from .demo import cmd_demo as run
-    return run(args)
+def _lazy(module: str, name: str):
+    """``name`` of the app module ``module``, imported when first called: a command's
+    handler or parser builder (the CLI's start-up imports only what the command uses)."""
+    def call(arg):
+        import importlib
+        return getattr(importlib.import_module(f".{module}", __package__), name)(arg)
+    call.__name__ = name
+    return call
 
 
-def _add_study(sub):
-    from .studies import add_study_parser
-    add_study_parser(sub)
-
-
-def cmd_study(args) -> int:
-    from .studies import cmd_study as run
-    return run(args)
+cmd_figure = _lazy("figures", "cmd_figure")
+cmd_demo = _lazy("demo", "cmd_demo")
+_add_study, cmd_study = _lazy("studies", "add_study_parser"), _lazy("studies", "cmd_study")
+_add_peer, cmd_peer = _lazy("peer", "add_peer_parser"), _lazy("peer", "cmd_peer")
+_add_compare = _lazy("compare", "add_compare_parser")
+cmd_compare = _lazy("compare", "cmd_compare")
 
 
 def _add_sweep(sub):
@@ -223,8 +233,7 @@ def _add_sweep(sub):
                         "(or its --scheduler-file JSON)")
     p.add_argument("--threads-per-run", type=int, metavar="T",
                    help="Taichi threads per member (default: max(1, cores // workers))")
-    p.add_argument("--output", "-o", metavar="DIR",
-                   help="sweep folder (overrides the base's output.dir)")
+    output_option(p, "sweep folder (overrides the base's output.dir)")
     p.add_argument("--render", action="store_true",
                    help="render frames and video of every member")
     p.add_argument("--dry-run", action="store_true",
@@ -281,6 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_figure(sub)
     _add_demo(sub)
     _add_study(sub)
+    _add_peer(sub)
+    _add_compare(sub)
     return parser
 
 
@@ -292,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handler = {"run": cmd_run, "cases": cmd_cases, "analyze": cmd_analyze, "sweep": cmd_sweep,
                "render": cmd_render, "figure": cmd_figure,
-               "demo": cmd_demo, "study": cmd_study}[args.command]
+               "demo": cmd_demo, "study": cmd_study, "peer": cmd_peer,
+               "compare": cmd_compare}[args.command]
     try:
         return handler(args)
     except (ConfigError, DataError, RunFolderError) as exc:

@@ -100,8 +100,9 @@ def write_gif_and_still(run_dir, cfg, log=print) -> tuple[Path | None, Path | No
 
 
 def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
-             overrides: list[str] | None = None, log=print) -> int:
-    """Run the demo into ``out``; returns the run's exit code."""
+             overrides: list[str] | None = None, log=print, observers=()) -> int:
+    """Run the demo into ``out``; returns the run's exit code.  ``observers``: see
+    :class:`~rti_taichi.app.runner.Run` (the live view is one)."""
     from ..io.runfolder import prepare_folder
     from .runner import Run
     from ..sph.runtime import init_taichi
@@ -124,7 +125,7 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
     out = resolve(out)
     with lock:  # the folder is this run's until it ends
         init_taichi()
-        code = Run(cfg, out, render=True, log=log).execute()
+        code = Run(cfg, out, render=True, log=log, observers=observers).execute()
         gif, still = write_gif_and_still(out, cfg, log=log)
     wall = time.perf_counter() - t0
     if gif:
@@ -143,10 +144,15 @@ def add_demo_parser(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of the demo configuration; repeatable")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from .live import add_arguments
+    add_arguments(p)
 
 
 def cmd_demo(args) -> int:
-    # errors (a bad --set, a folder that is not ours, a full disk) are turned into one
-    # line by cli.main
-    return run_demo(args.out, overwrite=args.overwrite, quiet=args.quiet,
-                    overrides=args.overrides)
+    # errors (a bad --set, a folder that is not ours, a full disk, a taken --port) are
+    # turned into one line by cli.main
+    from . import live
+    with live.session(args, demo_config(args.overrides), args.out) as view:
+        code = run_demo(args.out, overwrite=args.overwrite, quiet=args.quiet,
+                        overrides=args.overrides, observers=view.observers)
+        return view.linger(code)

@@ -70,8 +70,7 @@ BOUNDS: dict[str, Bound] = {
                         low_open=True),
     "solver.viscous_coeff": Bound(0.0, 1.0, "the explicit viscous limit is 0.52",
                                   low_open=True),
-    "solver.viscous_substeps": Bound(1, 16, "sub-steps of the viscous Laplacian in a "
-                                     "step; the other limits bind long before 16"),
+    "solver.viscous_substeps": Bound(1, 16, "viscous sub-steps; other limits bind first"),
     "solver.force_coeff": Bound(0.0, 1.0, "dt <= coeff sqrt(h/|a|): 1 is the limit itself",
                                 low_open=True),
     "solver.capillary_coeff": Bound(0.0, 1.0, "Brackbill's capillary limit is 1",

@@ -214,6 +214,16 @@ def _listed(names: list[str]) -> str:
     return ", ".join(names[:MAX_LISTED]) + more
 
 
+def require_run_folder(folder: Path, given, prefix: str = "", hint: str = "") -> None:
+    """RunFolderError (one line: ``prefix``, what is wrong with ``given``, ``hint``)
+    unless ``folder`` is a folder marked as a run folder of this program."""
+    if not folder.is_dir():
+        raise RunFolderError(f"{prefix}{given} not found or not a folder{hint}")
+    if read_marker(folder) is None:
+        raise RunFolderError(f"{prefix}{given} is not a run folder of rti-taichi (no "
+                             f"{MARKER}){hint}")
+
+
 def prepare_folder(run_dir, overwrite: bool, resume: bool):
     """Check and prepare the run folder; returns its lock (:func:`lock_folder`), which
     the caller keeps until the run ends.  Nothing is created or deleted before every
@@ -228,11 +238,7 @@ def prepare_folder(run_dir, overwrite: bool, resume: bool):
     if folder.exists() and not folder.is_dir():
         raise RunFolderError(f"output folder {given} exists and is not a folder")
     if resume:
-        if not folder.is_dir():
-            raise RunFolderError(f"--resume: {given} not found")
-        if read_marker(folder) is None:
-            raise RunFolderError(f"--resume: {given} is not a run folder of rti-taichi "
-                                 f"(no {MARKER}); start a new run with -o")
+        require_run_folder(folder, given, "--resume: ", "; start a new run with -o")
         links = symlinks(folder)
         if links:
             raise RunFolderError(f"--resume: {given} holds symlinks ({_listed(links)}); "

@@ -58,42 +58,43 @@ def _finish_correction(st: ti.template(), i: ti.i32, m: mat, d_i: ti.f64) -> mat
     return corr
 
 
+@ti.func
+def _correct(st: ti.template(), i: ti.i32, h: ti.f64, field: ti.template(),
+             with_gradient: ti.template()) -> vec:
+    """The moment sums of particle i in one pass over its neighbours, stored as its
+    correction (:func:`_finish_correction`); with ``with_gradient`` also the corrective
+    gradient of ``field`` (eq. (5), as :func:`gradient`), returned (else zero): the
+    gradient's sum does not need the correction, only its last step does."""
+    m = ti.Matrix.zero(ti.f64, DIM, DIM)
+    d_i = 0.0
+    g = ti.Vector.zero(ti.f64, DIM)
+    for k in range(st.n_nbr[i]):
+        j = st.nbr[i, k]
+        xij = st.x[i] - st.x[j]
+        r = xij.norm()
+        f = kernel_f(r, h) / st.psi[j]
+        m += (-xij).outer_product(f * xij)
+        d_i -= f * r * r
+        if ti.static(with_gradient):
+            g += (field[j] - field[i]) * f * xij
+    return _finish_correction(st, i, m, d_i) @ g
+
+
 @ti.kernel
 def correction_tensor(st: ti.template(), h: ti.f64):
     """The inverse of the transposed moment matrix of eq. (5), and d/D_i for the
     second derivatives (see :func:`_finish_correction`)."""
     for i in range(st.n_fluid):
-        m = ti.Matrix.zero(ti.f64, DIM, DIM)
-        d_i = 0.0
-        for k in range(st.n_nbr[i]):
-            j = st.nbr[i, k]
-            xij = st.x[i] - st.x[j]
-            r = xij.norm()
-            f = kernel_f(r, h) / st.psi[j]
-            m += (-xij).outer_product(f * xij)
-            d_i -= f * r * r
-        _finish_correction(st, i, m, d_i)
+        _correct(st, i, h, st.psi, False)
 
 
 @ti.kernel
 def correction_and_gradient(st: ti.template(), h: ti.f64, field: ti.template(),
                             out: ti.template()):
-    """correction_tensor and the corrective gradient of the scalar ``field`` (eq. (5),
-    as :func:`gradient`) into ``out``, in one pass over each particle's neighbours: the
-    gradient's sum does not need the correction, only its last step does."""
+    """correction_tensor and the corrective gradient of the scalar ``field`` into
+    ``out`` (1/m times field), in one pass over each particle's neighbours."""
     for i in range(st.n_fluid):
-        m = ti.Matrix.zero(ti.f64, DIM, DIM)
-        d_i = 0.0
-        g = ti.Vector.zero(ti.f64, DIM)
-        for k in range(st.n_nbr[i]):
-            j = st.nbr[i, k]
-            xij = st.x[i] - st.x[j]
-            r = xij.norm()
-            f = kernel_f(r, h) / st.psi[j]
-            m += (-xij).outer_product(f * xij)
-            d_i -= f * r * r
-            g += (field[j] - field[i]) * f * xij
-        out[i] = _finish_correction(st, i, m, d_i) @ g
+        out[i] = _correct(st, i, h, field, True)
 
 
 @ti.func
