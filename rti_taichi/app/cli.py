@@ -1,4 +1,5 @@
-"""Command line: ``rti-taichi run | cases | analyze | render | figure | study | sweep | demo``.
+"""Command line: ``rti-taichi run | cases | analyze | render | figure | study | sweep | demo
+| peer | compare``.
 
 Every command ends in one line on an error, never a traceback (a traceback means a bug):
 
