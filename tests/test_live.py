@@ -300,3 +300,41 @@ def test_demo_live_in_browser(tmp_path, browser):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_ctrl_c_stops_the_server_and_the_run_resumes(tmp_path):
+    """Ctrl-C during a --live run: exit 130, the server is gone (the port refuses), and
+    the folder resumes to completion."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rti_taichi", "run", "--live", "--port", "0", "--quiet",
+         "-o", str(out), "--no-render", "--set", "resolution.nx=20",
+         "--set", "time.t_end=3", "--set", "output.checkpoint_every=0.1"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    err: list = []
+    threading.Thread(target=_read_lines, args=(proc.stderr, lines, err), daemon=True).start()
+    threading.Thread(target=_read_lines, args=(proc.stdout, queue.Queue(), []),
+                     daemon=True).start()
+    try:
+        deadline, url = time.monotonic() + 120, None
+        while url is None and time.monotonic() < deadline:
+            m = re.search(r"live view on (http://127\.0\.0\.1:\d+/)", lines.get(timeout=120))
+            url = m and m.group(1)
+        assert url, "".join(err)
+        while json.loads(_get(url + "state.json")[2]).get("t_star") in (None, 0.0):
+            assert time.monotonic() < deadline, "".join(err)
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=120) == 130, "".join(err)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    with pytest.raises(OSError):
+        urllib.request.urlopen(url + "state.json", timeout=5)
+    assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
+    res = subprocess.run([sys.executable, "-m", "rti_taichi", "run", "--resume", str(out),
+                          "--quiet"], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
