@@ -16,29 +16,22 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from rti_taichi.analysis.interface import read_interface_csv
-from rti_taichi.app.studies.members import crossings_at_x, tip_abscissae
+from rti_taichi.app.studies.members import centreline_tips, tip_abscissae
 from rti_taichi.config import load_config
 
 
-def centreline_tips(folder: Path) -> dict[float, tuple[float, float]]:
+def folder_tips(folder: Path) -> dict[float, tuple[float, float]]:
     cfg = load_config(folder / "config.yaml")
     xs, xb = tip_abscissae(cfg)
-    out = {}
-    for t in cfg.snapshot_times():
-        lines = read_interface_csv(folder / f"interface_t{t:g}.csv")
-        cs, cb = crossings_at_x(lines, xs), crossings_at_x(lines, xb)
-        out[t] = (float(cs.min()) if cs.size else np.nan,
-                  float(cb.max()) if cb.size else np.nan)
-    return out
+    return {t: centreline_tips(read_interface_csv(folder / f"interface_t{t:g}.csv"), xs, xb)
+            for t in cfg.snapshot_times()}
 
 
 def main(l6: Path, l7: Path) -> None:
     s6, s7 = json.loads((l6 / "summary.json").read_text()), \
         json.loads((l7 / "summary.json").read_text())
-    a, b = centreline_tips(l6), centreline_tips(l7)
+    a, b = folder_tips(l6), folder_tips(l7)
     width = load_config(l7 / "config.yaml").case.width
     print("# He, Chen & Zhang (1999) case (configs/rti_he1999.yaml) in the grid VOF solver "
           "Gerris, by rti-taichi peer gerris;")

@@ -19,6 +19,7 @@ Modules: :mod:`.protocol` (what a study is, how it runs and writes its report),
 :mod:`.members` (reading a member's outputs; its growth numbers come from
 :func:`rti_taichi.analysis.growth.measure`, as ``analyze`` and the sweep table),
 :mod:`.report` (shared report text), :mod:`.plotting` (shared figure helpers),
+:mod:`.peer` (``--peer gerris``: the grid solution of the case in the figures and tables),
 :mod:`.command` (the command line), and one module per study: :mod:`.convergence`,
 :mod:`.density_ratio`, :mod:`.bond`, :mod:`.he1999` (each documents its members and
 outputs).

@@ -12,6 +12,13 @@ heavy / highest light particle -- and from the interface -- min / max y of the c
 ``differences.csv`` (|y(N_k+1) - y(N_k)| per time, and the maximum over t* <=
 :data:`CLAIM_T_MAX`).  The convergence statement uses the *interface* tips: they vary
 continuously, the particle tips jump by about dx.
+
+With ``--peer gerris`` (or ``--peer-dir``, :mod:`.peer`) the grid solution of the same
+case joins them: Gerris' tips (its diagnostics.csv, interpolated at the report times) and
+each resolution's |interface tip - Gerris'| as :data:`PEER_COLUMNS` of tips.csv and the
+report's table, the largest per resolution over t* <= :data:`CLAIM_T_MAX` in a section of
+its own and study.json's ``peer``, and Gerris' curves in tips.png and its interface in
+interfaces.png.
 """
 from __future__ import annotations
 
@@ -25,6 +32,7 @@ from ...io import output
 from . import plotting
 from .members import (CONTOUR_LEVEL, GRID_REFINE, MemberData, all_members, interface_at,
                       members_json, particle_tips)
+from .peer import largest
 from .protocol import (Study, StudyError, StudyRun, build, load, parse_floats,
                        parse_resolutions, whole_times, write_report, yaml_list)
 from .report import fmt, md_table, members_section, parameter_table, status_note
@@ -38,6 +46,11 @@ TIP_COLUMNS = ["y_spike_particles", "y_bubble_particles", "y_spike_interface",
                "y_bubble_interface"]
 TIP_HEADER = ["spike (particles)", "bubble (particles)", "spike (interface)",
               "bubble (interface)"]
+# with --peer: Gerris' tips at the report times and |our interface tip - Gerris'|
+PEER_COLUMNS = ["gerris_y_spike", "gerris_y_bubble", "dg_spike_interface",
+                "dg_bubble_interface"]
+PEER_HEADER = ["Gerris spike", "Gerris bubble", "spike (interface) from Gerris",
+               "bubble (interface) from Gerris"]
 
 
 # ============================================================ members
@@ -147,6 +160,33 @@ def claim(data: list[MemberData], pair_max: list[dict], early: list[float]) -> d
             "observed_order": order}
 
 
+def against_peer(tip_rows: list[dict], peer, times: list[float], early: list[float]) -> dict:
+    """Adds :data:`PEER_COLUMNS` to the tip rows: the peer's tips (its diagnostics.csv:
+    the lowest / highest point of the 0.5 level of the volume fraction, m, interpolated
+    linearly at the report times) and |our interface tip - the peer's| (the same
+    definition).  Returns study.json's ``peer`` numbers: the peer's tips, and per
+    resolution the largest deviation over ``early``."""
+    gs, gb = peer.tips_at(times)
+    at = {t: (float(a), float(b)) for t, a, b in zip(times, gs, gb)}
+    for r in tip_rows:
+        r["gerris_y_spike"], r["gerris_y_bubble"] = at[r["t_star"]]
+        for tip in ("spike", "bubble"):
+            r[f"dg_{tip}_interface"] = abs(r[f"y_{tip}_interface"] - r[f"gerris_y_{tip}"])
+    per = []
+    for nx in sorted({r["nx"] for r in tip_rows}):
+        rows = [r for r in tip_rows if r["nx"] == nx and r["t_star"] in early]
+        sp, bu = (largest(r[f"dg_{tip}_interface"] for r in rows) for tip in ("spike", "bubble"))
+        per.append({"nx": nx, "max_d_spike": sp, "max_d_bubble": bu,
+                    "max_d": largest([sp, bu])})
+    worst = [p["max_d"] for p in per]
+    return {"tips": [{"t_star": t, "y_spike": a, "y_bubble": b} for t, (a, b) in at.items()],
+            "max_over_t": max(early), "deviation": per,
+            "decreasing": all(b < a for a, b in zip(worst, worst[1:])) if len(worst) > 1
+            else None,
+            "measure": "interface tips (min/max y of the 0.5 contour) against Gerris' (min/max "
+                       "y of the 0.5 level of the volume fraction), m"}
+
+
 # ============================================================ the report
 def report(st: StudyRun, log=print) -> Path:
     times = st.options["times"]
@@ -154,9 +194,10 @@ def report(st: StudyRun, log=print) -> Path:
     tips = tip_positions(data, times)
     tip_rows = [{"member": md.name, "nx": md.cfg.resolution.nx, "ny": md.cfg.derived().ny,
                  "t_star": t, **tips[md.name, t]} for md in data for t in times]
-    output.write_csv(st.folder / "tips.csv", ["member", "nx", "ny", "t_star"] + TIP_COLUMNS,
-                     tip_rows)
     early = [t for t in times if t <= CLAIM_T_MAX + 1e-9] or times
+    pc = against_peer(tip_rows, st.peer, times, early) if st.peer else None
+    output.write_csv(st.folder / "tips.csv", ["member", "nx", "ny", "t_star"] + TIP_COLUMNS
+                     + (PEER_COLUMNS if pc else []), tip_rows)
     diff_rows, pair_max = tip_differences(data, times, tips, early)
     output.write_csv(st.folder / "differences.csv",
                      ["pair", "t_star"] + ["d_" + c for c in TIP_COLUMNS], diff_rows)
@@ -164,9 +205,12 @@ def report(st: StudyRun, log=print) -> Path:
     figs = {"overlay": _plot_overlay(st, data, times[-1]),
             "tips": _plot_tips(st, data, times, tips)}
     sec = _sections(st, data, times, tip_rows, diff_rows, cl, early, figs)
+    if pc:
+        sec.append(peer_section(st.peer, pc))
     numbers = {"study": NAME, "resolutions": [md.cfg.resolution.nx for md in data],
                "times": times, "tips": tip_rows, "differences": diff_rows, "claim": cl,
-               "members": members_json(st, data), "wall_s": st.wall_s}
+               "members": members_json(st, data), "wall_s": st.wall_s,
+               "peer": {**st.peer.record(), **pc} if pc else None}
     c = st.base_cfg.case
     path = write_report(st, f"Convergence study (Re = {c.reynolds:g}, rho2/rho1 = "
                             f"{c.density_ratio:g})", sec, numbers)
@@ -200,9 +244,8 @@ def _sections(st, data, times, tip_rows, diff_rows, cl, early, figs) -> list[str
             f"*interface* -- the lowest / highest point of the {CONTOUR_LEVEL:g} contour "
             "(continuous). "
             "**The convergence statement below uses the interface tips.** Table: `tips.csv`."
-            "\n\n" + md_table(["nx", "t*"] + TIP_HEADER,
-                              [[r["nx"], r["t_star"]] + [r[c] for c in TIP_COLUMNS]
-                               for r in tip_rows]),
+            + (f" {st.peer.label}: the grid solution (below)." if st.peer else "")
+            + "\n\n" + _tip_table(tip_rows, st.peer is not None),
             "## Differences between successive resolutions\n\n"
             f"|y(finer) - y(coarser)| in m, per time and the maximum over t* <= "
             f"{max(early):g} (`differences.csv`).\n\n"
@@ -210,6 +253,28 @@ def _sections(st, data, times, tip_rows, diff_rows, cl, early, figs) -> list[str
                        [[r["pair"], r["t_star"]] + [r["d_" + c] for c in TIP_COLUMNS]
                         for r in diff_rows]),
             "## Convergence\n\n" + convergence_sentence(cl, early)]
+
+
+def _tip_table(tip_rows: list[dict], peer: bool) -> str:
+    cols = TIP_COLUMNS + (PEER_COLUMNS if peer else [])
+    return md_table(["nx", "t*"] + TIP_HEADER + (PEER_HEADER if peer else []),
+                    [[r["nx"], r["t_star"]] + [r[c] for c in cols] for r in tip_rows])
+
+
+def peer_section(peer, pc: dict) -> str:
+    """Each resolution against the grid solution."""
+    dec = {True: "; it decreases with refinement", False: "; it does **not** decrease with "
+           "refinement", None: ""}[pc["decreasing"]]
+    return (f"## Against the grid solution ({peer.label})\n\n"
+            f"The VOF solver Gerris on the same case (`{peer.folder}`"
+            + (f", run status {peer.status}" if peer.status != "completed" else "")
+            + f"): its tips are the lowest / highest point of the {CONTOUR_LEVEL:g} level of "
+            f"its volume fraction (diagnostics.csv, interpolated linearly at the report "
+            f"times), the definition of our interface tips. Largest |our interface tip - "
+            f"Gerris'| (m) over t* <= {pc['max_over_t']:g}, per resolution{dec}:\n\n"
+            + md_table(["nx", "spike", "bubble", "either"],
+                       [[p["nx"], p["max_d_spike"], p["max_d_bubble"], p["max_d"]]
+                        for p in pc["deviation"]]))
 
 
 def convergence_sentence(cl: dict, early: list[float]) -> str:
@@ -240,6 +305,9 @@ def _plot_overlay(st: StudyRun, data: list[MemberData], t: float) -> Path:
             continue
         for j, seg in enumerate(lines):
             ax.plot(seg[:, 0], seg[:, 1], color=col, lw=1.1, label=label if j == 0 else None)
+    for j, seg in enumerate((st.peer.interface(t) or []) if st.peer else []):
+        ax.plot(seg[:, 0], seg[:, 1], "k--", lw=1.0,
+                label=f"{st.peer.label} (grid VOF)" if j == 0 else None)
     ax.set_xlim(0, c.width)
     ax.set_ylim(0, c.height)
     ax.set_aspect("equal")
@@ -265,6 +333,14 @@ def _plot_tips(st, data, times, tips) -> Path:
                 color=col, ms=4, mfc="none")
         ax.plot(times, [tips[md.name, t]["y_bubble_interface"] for t in times], "s",
                 color=col, ms=4, mfc="none", label=f"{d.nx} x {d.ny}: interface")
+    if st.peer is not None:
+        p = st.peer
+        sel = p.t <= times[-1] + 1e-9           # (the study's time range)
+        ax.plot(p.t[sel], p.spike[sel], "k--", lw=1.0)
+        ax.plot(p.t[sel], p.bubble[sel], "k--", lw=1.0, label=f"{p.label} (grid VOF)")
+        gs, gb = p.tips_at(times)
+        ax.plot(times, gs, "kx", ms=5)
+        ax.plot(times, gb, "kx", ms=5, label=f"{p.label} at the report times")
     ax.set_xlabel(plotting.T_STAR_LABEL)
     ax.set_ylabel("tip height y (m): bubble (upper), spike (lower)")
     ax.legend(fontsize=7)
@@ -276,5 +352,5 @@ _DEFAULT = load_config()      # the embedded default case, for the help texts
 STUDY = Study(name=NAME, folder=NAME, render=None, has_nx=False,
               summary=f"the benchmark (Re {_DEFAULT.case.reynolds:g}, ratio "
                       f"{_DEFAULT.case.density_ratio:g}) at several resolutions",
-              add_arguments=add_arguments, plan=plan_from_args, report=report,
+              add_arguments=add_arguments, plan=plan_from_args, report=report, peer=True,
               t_end_help=f"t* end (default {_DEFAULT.time.t_end:g})")

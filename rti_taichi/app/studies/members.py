@@ -125,6 +125,14 @@ def crossings_at_x(lines, x0: float) -> np.ndarray:
     return np.concatenate(ys) if ys else np.zeros(0)
 
 
+def centreline_tips(lines, x_spike: float, x_bubble: float) -> tuple[float, float]:
+    """The tips of He et al.'s table on an interface: (the lowest crossing of x = x_spike,
+    the highest of x = x_bubble), NaN where there is none (no interface: both)."""
+    cs, cb = crossings_at_x(lines, x_spike), crossings_at_x(lines, x_bubble)
+    return (float(cs.min()) if cs.size else math.nan,
+            float(cb.max()) if cb.size else math.nan)
+
+
 def tip_abscissae(cfg: Config) -> tuple[float, float]:
     """x of the spike (lowest initial interface) and of the bubble (highest)."""
     from ...isph.cases import interface_height

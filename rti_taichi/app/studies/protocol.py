@@ -7,7 +7,9 @@ executed by the sweep machinery (:func:`run_members`: one ``rti-taichi run`` pro
 member, members already complete skipped, interrupted ones resumed), then reported
 (:meth:`Study.report`): the study's figures and tables, ``report.md`` and ``study.json``
 (:func:`write_report`; every number of the prose comes from the computed results, and
-study.json is strict JSON: a number that could not be computed is ``null``).
+study.json is strict JSON: a number that could not be computed is ``null``).  A study
+with ``Study.peer`` also takes ``--peer gerris`` / ``--peer-dir`` (:mod:`.peer`): the
+case re-run by a grid solver after the members, given to the report as ``st.peer``.
 
 :func:`execute` is that sequence for every study; the command line (:mod:`.command`)
 adds the options every study shares (:func:`add_common_arguments`) to each study's own.
@@ -48,6 +50,7 @@ class StudyRun:
     options: dict = field(default_factory=dict)   # the study's own choices (report times)
     returncode: int = 0
     wall_s: float = 0.0
+    peer: object = None                 # the grid solution (.peer.Peer), with --peer
 
     @property
     def members(self):
@@ -62,7 +65,8 @@ class Study:
     bad option, before anything runs); ``report(st, log)`` writes the figures, tables,
     report.md and study.json from the members' outputs and returns report.md's path.
     ``render``: True if the study needs every member's frames (a montage), None if the
-    ``--render`` option decides, False if it never renders."""
+    ``--render`` option decides, False if it never renders.  ``peer``: the study takes
+    ``--peer gerris`` (:mod:`.peer`): ``report`` finds the grid solution in ``st.peer``."""
     name: str
     folder: str                          # default folder below DEFAULT_ROOT
     summary: str                         # one line of ``rti-taichi study --help``
@@ -71,6 +75,7 @@ class Study:
     report: Callable[..., Path]
     render: bool | None = None
     has_nx: bool = True                  # a --nx option
+    peer: bool = False                   # --peer gerris / --peer-dir (.peer)
     t_end_help: str = "t* end (default: the case file's)"
 
 
@@ -224,27 +229,39 @@ def run_members(st: StudyRun, workers: int = 1, threads: int | None = None,
     return code
 
 
-def dry_run(st: StudyRun, log=print) -> int:
+def dry_run(st: StudyRun, log=print, peer_plan=None) -> int:
     from ..sweep import member_state
 
     for m in st.members:
         state, why = member_state(m.run_dir, st.configs[m.name].to_dict())
         log(f"{m.name:<24s} {state:<8s} {m.run_dir}  ({st.sources.get(m.name, '')})")
+    if peer_plan is not None:
+        from .peer import state_line
+        log(state_line(peer_plan))
     log(f"{len(st.members)} member(s); study folder {st.folder}")
     return 0
 
 
 def execute(study: Study, args: argparse.Namespace, log=print) -> int:
-    """Plan the study, then (unless ``--dry-run``) run its members and write its report;
-    the exit code is the sweep's (0: every member complete)."""
+    """Plan the study (and its peer, :mod:`.peer`), then (unless ``--dry-run``) run its
+    members, then the peer, and write its report; the exit code is the sweep's (0: every
+    member complete), else the peer's."""
     if args.workers < 1:
         raise StudyError(f"--workers must be >= 1, got {args.workers}")
     folder = Path(args.out) if args.out else DEFAULT_ROOT / study.folder
     st = study.plan(args, folder)
+    peer_plan = None
+    if study.peer:
+        from .peer import plan as plan_peer
+        peer_plan = plan_peer(args, st)
     if args.dry_run:
-        return dry_run(st, log)
+        return dry_run(st, log, peer_plan)
     render = study.render if study.render is not None else bool(getattr(args, "render", False))
     code = run_members(st, args.workers, args.threads_per_run, render, log)
+    if peer_plan is not None:
+        from .peer import attach
+        peer_code = attach(st, peer_plan, log)
+        code = code or peer_code
     study.report(st, log)
     return code
 
@@ -279,3 +296,6 @@ def add_common_arguments(s: argparse.ArgumentParser, study: Study) -> None:
                    help="override a key of every member (as rti-taichi run --set)")
     s.add_argument("--dry-run", action="store_true",
                    help="list the members and their state, run nothing")
+    if study.peer:
+        from .peer import add_arguments
+        add_arguments(s)
