@@ -229,7 +229,10 @@ def test_demo_live_in_browser(tmp_path, browser):
     then says that the run has ended and offers its video; Ctrl-C in the linger: exit 0."""
     out = tmp_path / "demo"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rti_taichi", "demo", "--live", "--port", "0", "--quiet",
+        [sys.executable, "-X", "faulthandler", "-c",
+         "import faulthandler, signal, sys; faulthandler.register(signal.SIGUSR1); "
+         "from rti_taichi.app.cli import main; sys.exit(main())",
+         "demo", "--live", "--port", "0", "--quiet",
          "--live-linger", "120", "--out", str(out), "--set", "resolution.nx=24"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue = queue.Queue()
@@ -293,7 +296,14 @@ def test_demo_live_in_browser(tmp_path, browser):
 
         wait_line(r"live view stays up for 120 s \(Ctrl-C to quit\)", 60)
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        try:
+            code = proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:   # say where it hangs (faulthandler, below)
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(2)
+            raise AssertionError("no exit 60 s after Ctrl-C in the linger:\n"
+                                 + "".join(err)[-4000:]) from None
+        assert code == 0, "".join(err)[-2000:]
         assert "Traceback" not in "".join(err) and "interrupted" not in "".join(err)
         assert json.loads((out / "summary.json").read_text())["status"] == "stopped_at_wall"
     finally:

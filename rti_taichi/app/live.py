@@ -257,7 +257,11 @@ class LiveView:
         """Stop serving (idempotent)."""
         server, self._server = getattr(self, "_server", None), None
         if server is not None:
-            server.shutdown()
+            # shutdown() waits for the serving loop; bounded, so that a stuck loop can
+            # never keep the program from exiting after its run
+            stopper = threading.Thread(target=server.shutdown, daemon=True)
+            stopper.start()
+            stopper.join(timeout=5)
             server.server_close()
             self._thread.join(timeout=5)
 
