@@ -158,7 +158,10 @@ def time_step_cap(cfg: Config, level: int, boxes: Boxes) -> float | None:
 
 
 def gfs_text(cfg: Config, level: int, min_level: int | None = None) -> str:
-    """The Gerris input of the case at ``level`` (see the module docstring)."""
+    # (~90 lines: most of it is the input file itself, one f-string block per Gerris
+    # object in the order Gerris reads them; split up, the file would no longer read
+    # as the file it writes)
+    """The Gerris input of the case at ``level`` (see the package docstring)."""
     min_level = default_min_level(level) if min_level is None else min_level
     boxes = check_expressible(cfg, level, min_level)
     sc = scales(cfg, boxes)
