@@ -30,7 +30,6 @@ import re
 import socket
 import sys
 import threading
-import time
 from contextlib import contextmanager
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -107,6 +106,24 @@ def session(args, cfg, run_dir, resume: bool = False):
 
 
 # ------------------------------------------------------------------------------ the view
+def _wait_or_interrupt(seconds: float) -> None:
+    """Wait ``seconds``, or until SIGINT / SIGTERM.  The handlers are this wait's own, as
+    the run loop's are the run's (app/runner.py): a process started with SIGINT ignored
+    (a background job of a script) would otherwise sleep through Ctrl-C."""
+    import signal
+
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        stop.wait(seconds)            # (signals reach only the main thread)
+        return
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stop.wait(seconds)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 class PortInUse(ConfigError):
     """The port asked for is taken (a one-line user error, exit 2)."""
 
@@ -246,9 +263,7 @@ class LiveView:
             if self.linger_s > 0 and ended and self._status not in ENDED_BY_SIGNAL:
                 print(f"rti-taichi: live view stays up for {self.linger_s:g} s "
                       f"(Ctrl-C to quit)", file=sys.stderr, flush=True)
-                time.sleep(self.linger_s)
-        except KeyboardInterrupt:
-            pass
+                _wait_or_interrupt(self.linger_s)
         finally:
             self.close()
         return code
