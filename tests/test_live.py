@@ -348,3 +348,23 @@ def test_ctrl_c_stops_the_server_and_the_run_resumes(tmp_path):
                          timeout=300)
     assert res.returncode == 0, res.stderr
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
+def test_ctrl_c_right_after_the_linger_notice_is_never_lost():
+    """In a process that starts with SIGINT ignored (a background job, as CI runs us), a
+    Ctrl-C sent the moment the linger's notice appears ends the wait: the handlers are in
+    place before the notice is printed (CI once lost that race and hung 60 s)."""
+    code = ("import sys, time; from rti_taichi.app.live import _wait_or_interrupt; "
+            "t = time.monotonic(); _wait_or_interrupt(60, 'waiting'); "
+            "sys.exit(0 if time.monotonic() - t < 30 else 1)")
+    for _ in range(5):      # the old order lost the race now and then, not always
+        proc = subprocess.Popen(
+            [sys.executable, "-c", code], stderr=subprocess.PIPE, text=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+        try:
+            assert proc.stderr.readline().strip() == "waiting"
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=30) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()

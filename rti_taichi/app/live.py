@@ -106,18 +106,22 @@ def session(args, cfg, run_dir, resume: bool = False):
 
 
 # ------------------------------------------------------------------------------ the view
-def _wait_or_interrupt(seconds: float) -> None:
-    """Wait ``seconds``, or until SIGINT / SIGTERM.  The handlers are this wait's own, as
-    the run loop's are the run's (app/runner.py): a process started with SIGINT ignored
-    (a background job of a script) would otherwise sleep through Ctrl-C."""
+def _wait_or_interrupt(seconds: float, announce: str = "") -> None:
+    """Print ``announce`` (stderr), then wait ``seconds`` or until SIGINT / SIGTERM.  The
+    handlers are this wait's own, as the run loop's are the run's (app/runner.py): a
+    process started with SIGINT ignored (a background job of a script) would otherwise
+    sleep through Ctrl-C.  They are in place before the announcement, so that a Ctrl-C
+    sent by someone who has read it is never lost."""
     import signal
 
     stop = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        stop.wait(seconds)            # (signals reach only the main thread)
-        return
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    on_main = threading.current_thread() is threading.main_thread()
+    # (signals reach only the main thread)
+    old = ({s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+           if on_main else {})
     try:
+        if announce:
+            print(announce, file=sys.stderr, flush=True)
         stop.wait(seconds)
     finally:
         for s, h in old.items():
@@ -261,9 +265,9 @@ class LiveView:
         ended = self._status not in ("starting", "running")
         try:
             if self.linger_s > 0 and ended and self._status not in ENDED_BY_SIGNAL:
-                print(f"rti-taichi: live view stays up for {self.linger_s:g} s "
-                      f"(Ctrl-C to quit)", file=sys.stderr, flush=True)
-                _wait_or_interrupt(self.linger_s)
+                _wait_or_interrupt(self.linger_s,
+                                   f"rti-taichi: live view stays up for {self.linger_s:g} s "
+                                   f"(Ctrl-C to quit)")
         finally:
             self.close()
         return code
