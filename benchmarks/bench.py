@@ -1,6 +1,8 @@
 """Speed benchmark of the seed paper's RTI benchmark (Re 420, ratio 1.8) to t* = 5.
 
 A script, not a test:  python benchmarks/bench.py --resolutions 60,100 [--t-end 5]
+The 3-D benchmark (issue 17):
+    python benchmarks/bench.py --case rti3d_benchmark --resolutions 32,48 --t-end 4
 
 Each resolution runs as its own process (`python -m rti_taichi run`, frames every 0.05
 t* and the video included, as a user would run it), so peak memory and start-up are per
@@ -40,10 +42,12 @@ def spike_tips(diagnostics: Path) -> dict:
     return peer_gerris.tips_at(series)
 
 
-def run_case(nx: int, t_end: float, render: bool, extra: list[str]) -> dict:
+def run_case(nx: int, t_end: float, render: bool, extra: list[str],
+             case: str | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / f"bench_{nx}"
-        cmd = [sys.executable, "-m", "rti_taichi", "run", "--quiet", "-o", str(out),
+        cmd = [sys.executable, "-m", "rti_taichi", "run", *([case] if case else []),
+               "--quiet", "-o", str(out),
                "--set", f"resolution.nx={nx}", "--set", f"time.t_end={t_end}"]
         if not render:
             cmd.append("--no-render")
@@ -59,11 +63,14 @@ def run_case(nx: int, t_end: float, render: bool, extra: list[str]) -> dict:
         if res.returncode != 0:
             raise SystemExit(f"run nx={nx} failed ({res.returncode}):\n{res.stderr[-2000:]}")
         summary = json.loads((out / "summary.json").read_text())
+        out_config = out / "config.yaml"
+        out_config = _read_config(out_config)
         tips = spike_tips(out / "diagnostics.csv")  # before the folder goes
     timers = summary["timers_s"]
     steps = summary["steps_this_session"]
     return {
-        "nx": nx, "particles": summary["n_particles"], "steps": steps,
+        "nx": nx, "case": case or "default", "particles": summary["n_particles"],
+        "grid": "x".join(str(c) for c in _counts(out_config)), "steps": steps,
         "mean_dt_star": summary["mean_dt_star"], "dt_limits": summary["dt_limits"],
         "wall_loop_s": summary["wall_s"], "wall_process_s": round(wall_total, 2),
         "startup_s": summary["startup_s"],
@@ -78,6 +85,16 @@ def run_case(nx: int, t_end: float, render: bool, extra: list[str]) -> dict:
         "load_after": [round(v, 2) for v in load_after],
         "spike_tip_y": tips,
     }
+
+
+def _read_config(path: Path):
+    from rti_taichi.config import load_config
+    return load_config(path)
+
+
+def _counts(cfg) -> tuple:
+    """Particles along each axis, (nx, ny) or (nx, ny, nz)."""
+    return tuple(cfg.derived().counts)
 
 
 def startup_time() -> float:
@@ -125,6 +142,8 @@ def main() -> None:
     ap.add_argument("--no-render", action="store_true")
     ap.add_argument("--set", dest="extra", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--label", default="")
+    ap.add_argument("--case", default=None, metavar="NAME|FILE",
+                    help="a packaged case or case file (default: the default case)")
     ap.add_argument("--peer", choices=["gerris"], default=None,
                     help="also run this solver on the benchmark, after the rti-taichi runs")
     ap.add_argument("--gerris-input", type=Path, default=peer_gerris.DEFAULT_INPUT,
@@ -138,7 +157,7 @@ def main() -> None:
             raise SystemExit(f"--gerris-input {args.gerris_input}: no such file")
     startup_time()  # warm the offline cache
     startup = startup_time()
-    rows = [run_case(int(n), args.t_end, not args.no_render, args.extra)
+    rows = [run_case(int(n), args.t_end, not args.no_render, args.extra, args.case)
             for n in args.resolutions.split(",")]
     peer = None
     if gerris:  # after the rti-taichi runs, never at the same time
@@ -147,13 +166,12 @@ def main() -> None:
     threads = os.environ.get("RTI_TAICHI_THREADS") or str(os.cpu_count())
     print(f"start-up (import, ti.init, warm-cache compile, one output step): {startup:.2f} s")
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; threads {threads}")
-    head = (f"{'grid':>9} {'particles':>9} {'steps':>6} {'dt*':>8} {'wall s':>7} "
+    head = (f"{'grid':>11} {'particles':>9} {'steps':>6} {'dt*':>8} {'wall s':>7} "
             f"{'p-steps/s':>10} {'PPE it':>6} {'RSS MB':>7}  phases (share of wall)")
     print(head)
     for r in rows:
-        ny = 2 * r["nx"]
         share = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r["phase_share"].items() if v >= 0.005)
-        print(f"{r['nx']:>4}x{ny:<4} {r['particles']:>9} {r['steps']:>6} "
+        print(f"{r['grid']:>11} {r['particles']:>9} {r['steps']:>6} "
               f"{r['mean_dt_star']:>8.2e} {r['wall_loop_s']:>7.1f} "
               f"{r['particle_steps_per_s']:>10.3g} {r['ppe_iterations_per_step']:>6.1f} "
               f"{r['peak_rss_mb']:>7.0f}  {share}")
@@ -162,6 +180,7 @@ def main() -> None:
     result = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "label": args.label,
               "load_average": load, "threads": threads, "startup_s": round(startup, 2),
               "t_end": args.t_end, "render": not args.no_render, "extra": args.extra,
+              "case": args.case or "default",
               "runs": rows, "peer": peer}
     stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S")
     path = HERE / "results" / f"{stamp}{'_' + args.label if args.label else ''}.json"

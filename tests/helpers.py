@@ -11,7 +11,7 @@ def make_sim(*overrides, data=None):
 
 
 def all_positions(sim):
-    """Positions of fluid particles and current ghosts, (n_fluid + n_ghost, 2)."""
+    """Positions of fluid particles and current ghosts, (n_fluid + n_ghost, dim)."""
     n = sim.st.n_fluid + sim.st.n_ghost[None]
     return sim.st.x.to_numpy()[:n]
 
@@ -23,7 +23,8 @@ def set_scalar(field, values, cap):
 
 
 def set_vector(field, values, cap):
-    buf = np.zeros((cap, 2))
+    values = np.asarray(values)
+    buf = np.zeros((cap, values.shape[1]))
     buf[: len(values)] = values
     field.from_numpy(buf)
 
@@ -35,8 +36,8 @@ def jitter(sim, amount, seed=1):
     x = st.x.to_numpy()
     n = st.n_fluid
     dx = sim.d.dx
-    x[:n] += rng.uniform(-amount, amount, size=(n, 2)) * dx
-    x[:n, 0] = np.clip(x[:n, 0], 0.05 * dx, sim.width - 0.05 * dx)
-    x[:n, 1] = np.clip(x[:n, 1], 0.05 * dx, sim.height - 0.05 * dx)
+    x[:n] += rng.uniform(-amount, amount, size=(n, sim.dim)) * dx
+    for a, length in enumerate(sim.lengths):
+        x[:n, a] = np.clip(x[:n, a], 0.05 * dx, length - 0.05 * dx)
     st.x.from_numpy(x)
     sim.refresh_geometry()

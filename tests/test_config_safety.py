@@ -411,6 +411,8 @@ def test_the_table_covers_every_numeric_key():
 
 # Other checks relate keys; these companions make each bound a valid case on its own.
 def companions(key, value):
+    if key == "case.depth":   # a 3-D key: a cube of that size, a drop in it
+        return {"case.dim": 3, "case.width": value, "case.height": value, "case.kind": "droplet"}
     if key in ("case.width", "case.height"):   # a square box, a drop in it
         other = "case.height" if key == "case.width" else "case.width"
         return {other: value, "case.kind": "droplet"}

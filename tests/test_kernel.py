@@ -31,10 +31,10 @@ def test_positive_monotone_compact():
 @ti.kernel
 def _shepard(st: ti.template(), h: ti.f64, out: ti.types.ndarray()):
     for i in range(st.n_fluid):
-        s = kernel_w(0.0, h) / st.psi[i]
+        s = kernel_w(0.0, h, st.dim) / st.psi[i]
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
-            s += kernel_w((st.x[i] - st.x[j]).norm(), h) / st.psi[j]
+            s += kernel_w((st.x[i] - st.x[j]).norm(), h, st.dim) / st.psi[j]
         out[i] = s
 
 

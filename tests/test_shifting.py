@@ -15,7 +15,7 @@ def _shift(sim, correct):
     set_vector(st.v, _linear_velocity(all_positions(sim)), st.cap)
     shifting.compute_shift(st, 0.2, 0.5 * sim.d.dx, 0.1 * sim.d.dx, 0, int(correct), sim.h)
     x0 = st.fluid("x").copy()
-    shifting.apply_shift(st, sim.width, sim.height, 0.05 * sim.d.dx, 0)
+    shifting.apply_shift(st, 0.05 * sim.d.dx, 0)
     return x0, st.fluid("x"), st.fluid("v")
 
 

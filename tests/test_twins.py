@@ -31,33 +31,34 @@ def _close(ours, ref, rtol=RTOL):
 
 @ti.kernel
 def _kernel_values(r: ti.types.ndarray(), h: ti.f64, w: ti.types.ndarray(),
-                   f: ti.types.ndarray(), a: ti.types.ndarray()):
+                   f: ti.types.ndarray(), a: ti.types.ndarray(), dim: ti.template()):
     for i in range(r.shape[0]):
-        w[i] = kernel.kernel_w(r[i], h)
-        f[i] = kernel.kernel_f(r[i], h)
-        a[i] = kernel._alpha(h)
+        w[i] = kernel.kernel_w(r[i], h, dim)
+        f[i] = kernel.kernel_f(r[i], h, dim)
+        a[i] = kernel._alpha(h, dim)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("h", [0.01, 0.37, 1.0, 2.5])
-def test_kernel_twins_equal_taichi(h):
+def test_kernel_twins_equal_taichi(h, dim):
     """w_numpy = kernel_w, f_numpy = kernel_f (coincident pairs below R_COINCIDENT h
-    included), dwdr_numpy = r kernel_f and alpha, on 0 <= r <= 3.3 h."""
+    included), dwdr_numpy = r kernel_f and alpha, on 0 <= r <= 3.3 h, in 2-D and 3-D."""
     init_taichi()
     eps = twins.R_COINCIDENT * h
     r = np.concatenate([[0.0, 0.1 * eps, eps, 2.0 * eps], np.linspace(0, 3.3 * h, 20001)[1:]])
     w, f, a = np.zeros_like(r), np.zeros_like(r), np.zeros_like(r)
-    _kernel_values(r, h, w, f, a)
-    _close(twins.w_numpy(r, h), w)
-    _close(twins.f_numpy(r, h), f)
-    _close(twins.dwdr_numpy(r, h), f * r)
-    assert abs(twins.alpha(h) - a[0]) <= RTOL * a[0]
+    _kernel_values(r, h, w, f, a, dim)
+    _close(twins.w_numpy(r, h, dim), w)
+    _close(twins.f_numpy(r, h, dim), f)
+    _close(twins.dwdr_numpy(r, h, dim), f * r)
+    assert abs(twins.alpha(h, dim) - a[0]) <= RTOL * a[0]
     pos = w > 0                                            # elementwise where W > 0
-    assert np.max(np.abs(twins.w_numpy(r, h)[pos] / w[pos] - 1.0)) < RTOL
+    assert np.max(np.abs(twins.w_numpy(r, h, dim)[pos] / w[pos] - 1.0)) < RTOL
     assert np.all(w[r >= twins.SUPPORT * h] == 0.0)
     # the coincident-pair limit: F -> -120 alpha / h^2, in both
-    limit = -120.0 * twins.alpha(h) / h ** 2
+    limit = -120.0 * twins.alpha(h, dim) / h ** 2
     assert np.allclose(f[:3], limit, rtol=RTOL, atol=0)
-    assert np.allclose(twins.f_numpy(r[:3], h), limit, rtol=RTOL, atol=0)
+    assert np.allclose(twins.f_numpy(r[:3], h, dim), limit, rtol=RTOL, atol=0)
 
 
 @pytest.mark.parametrize("periodic", [False, True])
@@ -112,13 +113,14 @@ def test_operator_twins_equal_taichi(periodic):
 
 
 def test_the_kernel_constant_has_one_home():
-    """The normalisation 7/(478 pi) is written once in the package (sph/twins.py); the
-    Taichi kernel and the support radius come from there."""
+    """The normalisations 7/(478 pi) and 1/(120 pi) are written once in the package
+    (sph/twins.py); the Taichi kernel and the support radius come from there."""
     root = Path(twins.__file__).resolve().parents[1]
-    homes = sorted(str(p.relative_to(root)) for p in root.rglob("*.py")
-                   if "478" in p.read_text(encoding="utf-8"))
-    assert homes == ["sph/twins.py"], homes
-    assert kernel.SUPPORT is twins.SUPPORT and operators.DIM == twins.DIM
+    for constant in ("478", "120.0 * math.pi"):
+        homes = sorted(str(p.relative_to(root)) for p in root.rglob("*.py")
+                       if constant in p.read_text(encoding="utf-8"))
+        assert homes == ["sph/twins.py"], (constant, homes)
+    assert kernel.SUPPORT is twins.SUPPORT
     from rti_taichi import config
     assert config.SUPPORT_OVER_H == twins.SUPPORT
 

@@ -43,7 +43,7 @@ from scipy.optimize import curve_fit
 from ..io import output
 
 from . import theory
-from ..config import load_config
+from ..config import interface_wavevector, load_config
 
 # The cosh fit has two parameters (log A, n); below 5 rows in the window it is not
 # trusted (NaN, and the reason).  A diagnostics.csv with fewer data rows than that can
@@ -121,8 +121,11 @@ def fit_growth(t: np.ndarray, a: np.ndarray, k: float, upper: float = UPPER,
 
 
 def wavenumber(cfg) -> float:
-    """k = 2 pi mode / width (1/m) of the case's interface mode."""
-    return 2.0 * math.pi * cfg.case.interface.mode / cfg.case.width
+    """k = |k| (1/m) of the case's interface mode: 2 pi mode / width in 2-D and for a
+    single-axis mode in 3-D, 2 pi mode sqrt(1/W^2 + 1/D^2) for the 3-D product mode (the
+    modulus of config's interface_wavevector; the linear theory depends on it alone:
+    theory's module docstring)."""
+    return math.hypot(*interface_wavevector(cfg.case))
 
 
 def fit_rows(cfg, rows: list[dict], upper: float = UPPER) -> dict:
@@ -139,8 +142,10 @@ def fit_rows(cfg, rows: list[dict], upper: float = UPPER) -> dict:
 def theory_rates(cfg) -> dict:
     """The linear-theory growth rates of the case's mode (the one theory-rate function of
     the package: analyze, sweeps, studies): {'k', 'viscous', 'inviscid'} in 1/s, from
-    :func:`theory.growth_rate_for_case` (two semi-infinite fluids).  A stable mode has
-    rate 0; where the theory does not apply, the rates are NaN and ``why`` says why."""
+    :func:`theory.growth_rates` (two semi-infinite fluids) at k = :func:`wavenumber`
+    (in 3-D |k|: the dispersion relation of the 2-D problem applies with k = |k|, see
+    the theory module).  A stable mode has rate 0; where the theory does not apply,
+    the rates are NaN and ``why`` says why."""
     c, d = cfg.case, cfg.derived()
     k = wavenumber(cfg)
     if c.kind != "rti":
@@ -148,9 +153,8 @@ def theory_rates(cfg) -> dict:
                 "why": f"case.kind is {c.kind}: the linear theory is of a perturbed flat "
                        f"interface with the heavy fluid on top (kind rti)"}
     try:
-        return theory.growth_rate_for_case(c.width, d.gravity, d.rho_light, c.density_ratio,
-                                           d.mu_heavy, d.mu_light, d.sigma,
-                                           mode=c.interface.mode)
+        return theory.growth_rates(k, d.gravity, d.rho_light, c.density_ratio, d.mu_heavy,
+                                   d.mu_light, d.sigma)
     except (ValueError, RuntimeError) as exc:     # e.g. an inviscid fluid
         return {"k": k, "viscous": math.nan, "inviscid": math.nan,
                 "why": f"linear theory: {' '.join(str(exc).split())}"}
@@ -160,11 +164,14 @@ def wall_modes(cfg, weight_tol: float = 1e-4) -> list[tuple[float, complex]]:
     """The initial interface as the eigenmodes of a box with free-slip side walls,
     cos(j pi x / W), each with its share of the measured Fourier mode: [(k_j, w_j)] with
     a(t) = a0 |sum_j w_j eta_j(t)| and sum_j w_j = 1 at t = 0 (shares below weight_tol
-    dropped).  Periodic sides, or a cosine (itself the mode j = 2 m), give [(k, 1)]."""
+    dropped).  Periodic sides, or a cosine (itself the mode j = 2 m), give [(k, 1)]; so
+    does the 3-D product mode, cos(2 pi m x/W) cos(2 pi m y/D), an eigenmode of the box
+    with k = |k| (:func:`wavenumber`).  A 3-D single-axis sine, uniform in y, is the
+    2-D sine's sum of modes cos(j pi x / W)."""
     c = cfg.case
     w, m = c.width, c.interface.mode
-    k = 2 * math.pi * m / w
-    if c.sides == "periodic" or c.interface.shape == "cos":
+    k = wavenumber(cfg)
+    if c.sides == "periodic" or c.interface.shape in ("cos", "product"):
         return [(k, 1.0 + 0j)]
     x = np.linspace(0.0, w, 8001)
     shape = np.sin(k * x)

@@ -5,6 +5,19 @@ light (rho_l, mu_l), gravity g pointing down, interfacial tension sigma, a pertu
 exp(i k x + n t) of the flat interface. SI units throughout: k in 1/m, g in m/s^2, rho in kg/m^3,
 mu in Pa s, sigma in N/m, and the growth rate n in 1/s.
 
+Three dimensions.  For a perturbation exp(i (k_x x + k_y y) + n t) of a flat interface
+z = 0, the linearised equations (Chandrasekhar 1961, X sec. 91 and 94, written for a
+horizontal wavevector from the start) meet the horizontal derivatives only through the
+horizontal Laplacian, whose eigenvalue is -(k_x^2 + k_y^2): with continuity and the
+curl of the momentum equation eliminating the horizontal velocities, the vertical
+velocity obeys (D^2 - k^2)(D^2 - q^2) w = 0 with k = |k| = sqrt(k_x^2 + k_y^2), and the
+interface conditions are those of the 2-D problem with the same k.  So every function here
+is the 3-D theory too, called with k = |k|.  In a walled box the mode
+cos(k_x x) cos(k_y y) (zero normal derivative on the side walls for k_x W, k_y D
+multiples of pi) is an eigenmode of the box with free-slip side walls, the product shape
+of the 3-D cases (``case.interface.shape: product``): for the 3-D benchmark, W = D = H,
+mode 1, |k| = 2 pi sqrt(2) / H; a single-axis mode cos(k x), uniform in y, has |k| = k.
+
 References
 ----------
 * S. Chandrasekhar, *Hydrodynamic and Hydromagnetic Stability*, Oxford 1961 (Dover 1981),
@@ -159,20 +172,29 @@ def viscous_growth_rate(k, g, rho_h, rho_l, mu_h, mu_l, sigma=0.0) -> float:
     return brentq(dispersion_residual, n_lower, n_upper, args=args, xtol=1e-15 * n_upper, rtol=1e-15)
 
 
-def growth_rate_for_case(width, g, rho_light, density_ratio, mu_heavy, mu_light, sigma, mode=1) -> dict:
-    """Viscous and inviscid growth rates [1/s] of mode ``mode`` in a periodic box of ``width`` [m].
+def growth_rates(k, g, rho_light, density_ratio, mu_heavy, mu_light, sigma) -> dict:
+    """Viscous and inviscid growth rates [1/s] of a mode of wavenumber k [1/m] -- in 3-D the
+    modulus of the horizontal wavevector (see the module docstring).
 
-    k = 2 pi mode / width; rho_heavy = density_ratio * rho_light. Treats both fluids as infinitely
-    deep, so it is the linear-theory reference when the layers are several wavelengths thick
-    (depth correction ~ exp(-2 k depth)). Returns {'k', 'viscous', 'inviscid'}.
+    rho_heavy = density_ratio * rho_light. Treats both fluids as infinitely deep, so it is
+    the linear-theory reference when the layers are several wavelengths thick (depth
+    correction ~ exp(-2 k depth)). Returns {'k', 'viscous', 'inviscid'}.
     """
-    k = 2.0 * math.pi * mode / width
     rho_heavy = density_ratio * rho_light
     return {
         "k": k,
         "viscous": viscous_growth_rate(k, g, rho_heavy, rho_light, mu_heavy, mu_light, sigma),
         "inviscid": inviscid_growth_rate(k, g, rho_heavy, rho_light, sigma),
     }
+
+
+def growth_rate_for_case(width, g, rho_light, density_ratio, mu_heavy, mu_light, sigma, mode=1) -> dict:
+    """Viscous and inviscid growth rates [1/s] of mode ``mode`` in a periodic box of ``width`` [m]:
+    :func:`growth_rates` at k = 2 pi mode / width (a 2-D box, or a single-axis mode in 3-D).
+    Returns {'k', 'viscous', 'inviscid'}.
+    """
+    return growth_rates(2.0 * math.pi * mode / width, g, rho_light, density_ratio, mu_heavy,
+                        mu_light, sigma)
 
 
 def _layer_basis(lam: complex, y0: float, y: float) -> complex:

@@ -1,6 +1,6 @@
 """``rti-taichi run --dry-run``: the derived quantities, the first time step and its
 limit, and the estimate of what the run will allocate and write (config's
-resource_estimate)."""
+resource_estimate), in 2-D and 3-D."""
 from __future__ import annotations
 
 from ..config import Config
@@ -30,12 +30,17 @@ def dry_run_report(cfg: Config) -> str:
         landing += f"; {k} viscous sub-steps"
     est = resource_estimate(cfg)
     fh, fw = est["frame_shape"]
+    # a particle's volume is dx^dim: its mass per unit length in 2-D, a mass in 3-D
+    volume, mass_unit = d.dx ** d.dim, ("kg/m" if d.dim == 2 else "kg")
     lines = [
-        f"particles      {d.n_particles} ({d.nx} x {d.ny}), dx = {d.dx:.5g} m, h = {d.h:.5g} m",
-        f"layout         {d.layout}" + (" (auto: the layout this kind was validated on)"
-                                        if cfg.case.layout == "auto" else ""),
+        f"particles      {d.n_particles} ({' x '.join(str(n) for n in d.counts)}), "
+        f"dx = {d.dx:.5g} m, h = {d.h:.5g} m",
+        f"layout         {d.layout}" + ("" if cfg.case.layout != "auto" else
+                                        " (auto: the layout this kind was validated on)"
+                                        if d.dim == 2 else " (auto: every 3-D case's)"),
         f"densities      rho_light = {d.rho_light:g}, rho_heavy = {d.rho_heavy:g} kg/m^3",
-        f"masses         light {d.rho_light * d.dx ** 2:.5g}, heavy {d.rho_heavy * d.dx ** 2:.5g} kg/m",
+        f"masses         light {d.rho_light * volume:.5g}, heavy {d.rho_heavy * volume:.5g} "
+        f"{mass_unit}",
         f"viscosities    mu_light = {d.mu_light:.5g}, mu_heavy = {d.mu_heavy:.5g} Pa s",
         f"tension        sigma = {d.sigma:.5g} N/m",
         f"time unit      {d.time_unit:.5g} s per t*",

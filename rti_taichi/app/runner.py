@@ -4,9 +4,12 @@ Run folder layout (``renders/<name>/`` or ``output.dir``)::
 
     config.yaml        the resolved configuration (everything needed to reproduce)
     diagnostics.csv    a row every output.every (see diagnostics.COLUMNS)
-    snapshots/         snapshot_t<T>.npz at output.snapshot_times (t_star, x, y, vx, vy, p, phase)
+    snapshots/         snapshot_t<T>.npz at output.snapshot_times (t_star, x, y, vx, vy, p,
+                       phase; z and vz in 3-D, where z is the vertical)
+    interface_t<T>.csv the interface at each snapshot time (2-D polylines; in 3-D
+                       interface_t<T>.ply, a triangulated surface)
     frames/            frame_00000.png ... and framedata_00000.npz (t_star, x, y, phase,
-                       the shown field, vx, vy, p: enough to re-render)
+                       the shown field, vx, vy, p, and z, vz in 3-D: enough to re-render)
     video.mp4          H.264 / yuv420p, encoded while the run goes (from the PNG frames
                        at the end after a --resume), closed at the end and on early stop
     checkpoints/       ckpt_<step>.npz + .json every output.checkpoint_every and at the end
@@ -103,6 +106,13 @@ class Run:
                 "bond": c.bond if d.sigma > 0 else None, "rho_heavy": d.rho_heavy,
                 "rho_light": d.rho_light, "gravity": d.gravity, "sigma": d.sigma}
         field = self.cfg.output.right_field
+        if d.dim == 3:
+            from ..render.frame3d import Renderer3D
+            width, depth, height = d.lengths
+            return Renderer3D(width, depth, height, d.dx, d.h,
+                              image_height=self.cfg.output.frame_height, right_field=field,
+                              value_range=value_range_for(field, meta, height), meta=meta,
+                              periodic=c.sides == "periodic")
         return Renderer(c.width, c.height, d.dx, d.h, image_height=self.cfg.output.frame_height,
                         right_field=field, value_range=value_range_for(field, meta, c.height),
                         meta=meta)
@@ -117,11 +127,14 @@ class Run:
         t0 = time.perf_counter()
         values = right_values(self.cfg.output.right_field, arrays, sim)
         # the Taichi rasteriser here (kernels run on this thread); the encoding on the writer
-        img = self.renderer.render(arrays["x"], arrays["y"], arrays["phase"], values, sim.t_star)
-        data = dict(t_star=sim.t_star, x=arrays["x"].astype(np.float32),
-                    y=arrays["y"].astype(np.float32), phase=arrays["phase"].astype(np.int8),
-                    values=values.astype(np.float32), vx=arrays["vx"].astype(np.float32),
-                    vy=arrays["vy"].astype(np.float32), p=arrays["p"].astype(np.float32))
+        # (x, y) in 2-D, (x, y, z) in 3-D: the renderer of the run's dimension
+        coords = [arrays[a] for a in ("x", "y", "z") if a in arrays]
+        img = self.renderer.render(*coords, arrays["phase"], values, sim.t_star)
+        data = dict(t_star=sim.t_star, phase=arrays["phase"].astype(np.int8),
+                    values=values.astype(np.float32), p=arrays["p"].astype(np.float32))
+        for key in ("x", "y", "z", "vx", "vy", "vz"):
+            if key in arrays:
+                data[key] = arrays[key].astype(np.float32)
         # The first frame goes to the video from this thread: it starts ffmpeg, and a
         # fork is safest from the main thread while the writer runs Python code.
         first = self.video_writer is not None and self.video_writer.n_frames == 0 \
@@ -471,11 +484,19 @@ class Run:
         if self.cfg.output.vtk:
             from ..io.vtk import write_snapshot_vtp
             write_snapshot_vtp(self.run_dir, t, arrays)
-        try:  # interface_t<T>.csv: post-processing, it must never stop a run
-            from ..analysis.interface import write_for_snapshot
-            write_for_snapshot(self.run_dir, t, arrays, self.cfg)
+        d = self.cfg.derived()
+        suffix = "ply" if d.dim == 3 else "csv"
+        try:  # interface_t<T>.csv (.ply in 3-D): post-processing, it must never stop a run
+            from ..analysis import interface
+            if d.dim == 3:
+                interface.write_interface_ply(
+                    interface.interface_ply_path(self.run_dir, t), arrays["x"], arrays["y"],
+                    arrays["z"], arrays["phase"], d.lengths, d.dx, d.h,
+                    periodic=self.cfg.case.sides == "periodic", t_star=t_star)
+            else:
+                interface.write_for_snapshot(self.run_dir, t, arrays, self.cfg)
         except Exception as exc:
-            self.log(f"warning: interface_t{t:g}.csv not written "
+            self.log(f"warning: interface_t{t:g}.{suffix} not written "
                      f"({type(exc).__name__}: {exc})")
 
 
@@ -484,6 +505,8 @@ def right_values(field: str, arrays: dict, sim) -> np.ndarray:
     if field == "pressure":
         return arrays["p"]
     if field == "speed":
+        if "vz" in arrays:
+            return np.sqrt(arrays["vx"] ** 2 + arrays["vy"] ** 2 + arrays["vz"] ** 2)
         return np.hypot(arrays["vx"], arrays["vy"])
     from ..sph.boundary import fill_ghost_velocity_noslip
     from ..sph.operators import vorticity_field

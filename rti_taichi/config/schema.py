@@ -12,6 +12,11 @@ nowhere else a copy.  Physical parameters are derived in one place,
 
 and the particle layout ``case.layout: auto`` is resolved there too
 (:data:`LAYOUTS_OF_KIND`).
+
+Dimensions (``case.dim``): in 2-D the box is x in [0, width], y in [0, height], gravity
+in -y; in 3-D it is x in [0, width], y in [0, depth], z in [0, height], gravity in -z:
+the vertical axis is always the last (:func:`box_lengths`, :func:`lattice_counts`), and
+``height``, the interface's ``mean`` and the drop's centre are measured along it.
 """
 from __future__ import annotations
 
@@ -40,11 +45,12 @@ def choice(default: str, **options: str):
 # across, density ratio 1: the Laplace jump +0.4 % of sigma/R, against +2.8 % on the
 # lattice's staircase interface at t = 0.2 s; tests/test_surface_tension.py); rti and
 # stratified: the seed paper's lattice, on which the README's growth and rest numbers
-# were measured (the convergence study asks for columns itself).
+# were measured (the convergence study asks for columns itself).  Rings and columns are
+# 2-D layouts: in 3-D ``auto`` is the lattice for every kind (resolve_layout).
 LAYOUTS_OF_KIND: dict[str, tuple[str, ...]] = {
-    "rti": ("lattice", "columns"),
+    "rti": ("lattice", "columns", "dithered"),
     "stratified": ("lattice",),
-    "droplet": ("rings", "lattice"),
+    "droplet": ("rings", "lattice", "shells"),
 }
 
 
@@ -54,7 +60,8 @@ LAYOUTS_OF_KIND: dict[str, tuple[str, ...]] = {
 # mu = 0.1 Pa s in both phases, density ratio 1, for 1 s): its Laplace jump is +0.4 % of
 # sigma / R at 60 across (with the rings layout, LAYOUTS_OF_KIND).  A value is left out
 # where the user set its alternative (``unless``): bond instead of sigma, reynolds
-# instead of viscosity.
+# instead of viscosity.  In 3-D the same keys make the static drop a sphere in a 1x1x1 box
+# (the depth defaults to the width).
 KIND_DEFAULTS: dict[str, dict[str, typing.Any]] = {
     "droplet": {"case.gravity": 0.0, "case.height": 1.0, "case.sigma": 1.0,
                 "case.viscosity": 0.1, "case.viscosity_ratio": 1.0,
@@ -67,8 +74,9 @@ KIND_DEFAULTS_UNLESS = {"case.sigma": "case.bond", "case.viscosity": "case.reyno
 class InterfaceConfig:
     mean: float = 1.0          # m, mean height of the interface above the bottom wall
     amplitude: float = 0.15    # m, amplitude of the single-mode perturbation
-    shape: str = choice("sin", sin="y = mean - a sin(2 pi m x/H)",
-                        cos="y = mean + a cos(2 pi m x/H)")
+    shape: str = choice("sin", sin="y = mean - a sin(2 pi m x/H) (3-D: z, uniform in y)",
+                        cos="y = mean + a cos(2 pi m x/H) (3-D: z, uniform in y)",
+                        product="z = mean - a cos(2 pi m x/W) cos(2 pi m y/D) (3-D)")
     mode: int = 1              # number of wavelengths across the width
 
 
@@ -77,9 +85,11 @@ class CaseConfig:
     kind: str = choice("rti", rti="heavy above light, a perturbed interface: it grows",
                        stratified="heavy below, flat: stays at rest",
                        droplet="a heavy drop in the box centre (the static-drop test)")
-    width: float = 1.0             # H, m
-    height: float = 2.0            # m
-    gravity: float = 1.0           # g, m/s^2, acting in -y
+    dim: int = 2                   # 2 (x, y up) or 3 (x, y, z up): the spatial dimension
+    width: float = 1.0             # H, m: the x extent
+    depth: float | None = None     # m, 3-D only: the y extent; null: equal to the width
+    height: float = 2.0            # m: the vertical extent (y in 2-D, z in 3-D)
+    gravity: float = 1.0           # g, m/s^2, acting down (-y in 2-D, -z in 3-D)
     rho_light: float = 1.0         # kg/m^3, the lower (light) fluid
     density_ratio: float = 1.8     # rho_heavy / rho_light
     viscosity_ratio: float | None = 1.8  # mu_heavy / mu_light; null: equal kinematic viscosity
@@ -87,21 +97,26 @@ class CaseConfig:
     bond: float | None = None      # Bo = (rho_heavy - rho_light) g H^2 / sigma; null: no tension
     sigma: float | None = None     # N/m; if set, overrides bond (the way to set tension at g = 0)
     viscosity: float | None = None  # Pa s, mu_heavy directly; overrides reynolds (needed at g = 0)
-    drop_radius: float = 0.25      # droplet case: radius in units of H
+    drop_radius: float = 0.25      # droplet case: radius in units of H (a sphere in 3-D)
     layout: str = choice(
         "auto", auto="the layout the kind was validated on (LAYOUTS_OF_KIND): droplet "
-                     "rings, rti and stratified lattice",
-        lattice="the square lattice, colours swapped at the interface (the seed paper)",
-        rings="droplet: concentric rings, a round drop",
-        columns="rti: each lattice column split at the interface")
-    sides: str = choice("walls", walls="no-slip walls left and right",
-                        periodic="periodic left/right boundaries")
+                     "rings, rti and stratified lattice; in 3-D the lattice for every kind",
+        lattice="the square (3-D: cubic) lattice, colours swapped at the interface (the "
+                "seed paper)",
+        rings="droplet: concentric rings, a round drop (2-D only)",
+        shells="droplet: concentric spherical shells, a round drop (3-D only)",
+        columns="rti: each lattice column split at the interface",
+        dithered="rti: the lattice, each column's heavy count error-diffused so that an "
+                 "amplitude below dx survives (isph/cases.py)")
+    sides: str = choice("walls", walls="no-slip walls left and right (3-D: on all four sides)",
+                        periodic="periodic left/right boundaries (3-D: periodic in x and y)")
     interface: InterfaceConfig = field(default_factory=InterfaceConfig)
 
 
 @dataclass
 class ResolutionConfig:
     nx: int = 60                   # particles across the width; ny = nx * height / width
+                                   # (3-D: ny = nx * depth / width, nz = nx * height / width)
 
 
 @dataclass
@@ -154,8 +169,9 @@ class OutputConfig:
     checkpoint_every: float = 1.0  # t* between checkpoints
     video: bool = True             # frames + video.mp4
     frame_height: int = 720        # px
+    # the right half of a frame
     right_field: str = choice("pressure", pressure="the pressure", speed="|v|",
-                              vorticity="the vorticity")  # the right half of a frame
+                              vorticity="the vorticity (2-D only: a scalar)")
     vtk: bool = False              # also write snapshots as .vtp + .pvd
     progress: bool = True          # progress bar on stderr
 
@@ -185,17 +201,55 @@ class Config:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
-def resolve_layout(kind: str, layout: str) -> str:
+def resolve_layout(kind: str, layout: str, dim: int = 2) -> str:
     """The particle layout a case of ``kind`` starts from: ``layout``, or for ``auto``
-    the one the kind was validated on (the first of :data:`LAYOUTS_OF_KIND`)."""
+    the one the kind was validated on (the first of :data:`LAYOUTS_OF_KIND`); in 3-D
+    the lattice, the one layout written for 3-D."""
     if layout != "auto":
         return layout
+    if dim == 3:
+        # the drop on spherical shells, the 3-D rings; every other kind on the lattice
+        return "shells" if kind == "droplet" else "lattice"
     return LAYOUTS_OF_KIND.get(kind, ("lattice",))[0]
+
+
+def box_lengths(case: CaseConfig) -> tuple[float, ...]:
+    """The box's extent along each axis (m), the vertical last: (width, height) in 2-D,
+    (width, depth, height) in 3-D, the depth the width where it is not set."""
+    if case.dim == 3:
+        return (case.width, case.width if case.depth is None else case.depth, case.height)
+    return (case.width, case.height)
+
+
+def interface_wavevector(case: CaseConfig) -> tuple[float, ...]:
+    """The horizontal wavevector (1/m) of the initial interface's mode, one component per
+    horizontal axis: (2 pi m / W,) in 2-D; in 3-D (2 pi m / W, 2 pi m / D) for the product
+    mode and (2 pi m / W, 0) for the single-axis modes along x (sin, cos).  The one
+    definition: the initial interface and the linear theory's |k| are computed from it."""
+    kx = 2.0 * math.pi * case.interface.mode / case.width
+    if case.dim != 3:
+        return (kx,)
+    if case.interface.shape == "product":
+        return (kx, 2.0 * math.pi * case.interface.mode / box_lengths(case)[1])
+    return (kx, 0.0)
+
+
+def lattice_counts(cfg: Config) -> tuple[int, ...]:
+    """Particles along each axis of the lattice of spacing dx = width / nx: nx across the
+    width, round(length / dx) along the others (the box is checked to hold a whole number
+    of them).  Cheap at any value: no array."""
+    nx = int(cfg.resolution.nx)
+    dx = cfg.case.width / nx
+    return (nx,) + tuple(int(round(length / dx)) for length in box_lengths(cfg.case)[1:])
 
 
 @dataclass
 class Derived:
-    """Quantities computed once from the configuration (SI units)."""
+    """Quantities computed once from the configuration (SI units).
+
+    ``nx``, ``ny``: the lattice's counts along x and y, so in 2-D ``ny`` is the vertical
+    count and in 3-D the depth count; ``counts`` has every axis, the vertical last
+    (``counts[-1]``), ``lengths`` the box's extents (m) in the same order."""
 
     nx: int
     ny: int
@@ -210,13 +264,17 @@ class Derived:
     gravity: float
     time_unit: float     # s per unit of t*
     layout: str          # case.layout with auto resolved (resolve_layout)
+    # (appended with defaults: a positional construction of the 2-D fields above works)
+    dim: int = 2         # the spatial dimension, 2 or 3
+    lengths: tuple = ()  # m: (width, height) or (width, depth, height), box_lengths
+    counts: tuple = ()   # particles per axis: (nx, ny) or (nx, ny, nz), lattice_counts
 
     @staticmethod
     def from_config(cfg: Config) -> "Derived":
         c = cfg.case
-        nx = int(cfg.resolution.nx)
+        counts = lattice_counts(cfg)
+        nx, ny = counts[0], counts[1]
         dx = c.width / nx
-        ny = int(round(c.height / dx))
         rho_l = c.rho_light
         rho_h = c.rho_light * c.density_ratio
         if c.viscosity is not None:
@@ -232,10 +290,11 @@ class Derived:
         else:
             sigma = 0.0
         time_unit = math.sqrt(c.width / c.gravity) if c.gravity > 0 else 1.0
-        return Derived(nx=nx, ny=ny, n_particles=nx * ny, dx=dx,
+        return Derived(nx=nx, ny=ny, n_particles=math.prod(counts), dx=dx,
                        h=cfg.solver.h_over_dx * dx, rho_light=rho_l, rho_heavy=rho_h,
                        mu_light=mu_l, mu_heavy=mu_h, sigma=sigma, gravity=c.gravity,
-                       time_unit=time_unit, layout=resolve_layout(c.kind, c.layout))
+                       time_unit=time_unit, layout=resolve_layout(c.kind, c.layout, c.dim),
+                       dim=c.dim, lengths=box_lengths(c), counts=counts)
 
 
 # ------------------------------------------------------------------------ keys

@@ -5,7 +5,7 @@ from __future__ import annotations
 from .bounds import (_BYTES_PER_PARTICLE, _MAX_PARTICLES, _check_bounds, _check_resources,
                      resource_estimate)
 from .errors import ConfigError, _shown
-from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get
+from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get, box_lengths
 
 
 def _choice(key: str, value, options=None) -> None:
@@ -27,6 +27,36 @@ def _check_choices(cfg: Config) -> None:
                                          f"kind {c.kind} (one of auto, {', '.join(own)})")
 
 
+# What 3-D does not have: the 2-D rings layout, and the vorticity field of a frame (a
+# scalar only in 2-D; in 3-D a vector).
+LAYOUTS_2D_ONLY = ("rings",)
+LAYOUTS_3D_ONLY = ("shells",)
+SHAPES_3D_ONLY = ("product",)
+
+
+def _check_dimension(cfg: Config) -> None:
+    """The keys that exist in one dimension only (case.dim itself is a bound)."""
+    c = cfg.case
+    if c.dim == 2:
+        if c.depth is not None:
+            raise ConfigError("case.depth", f"only in 3-D (case.dim: 3), got "
+                                            f"{_shown(c.depth)}: the 2-D box has no depth")
+        if c.layout in LAYOUTS_3D_ONLY:
+            raise ConfigError("case.layout", f"{c.layout} is 3-D only (case.dim: 3); in 2-D "
+                                             f"the drop's round layout is rings")
+        if c.interface.shape in SHAPES_3D_ONLY:
+            raise ConfigError("case.interface.shape",
+                              f"{c.interface.shape} is a 3-D shape (case.dim: 3); in 2-D "
+                              f"one of sin, cos")
+        return
+    if c.layout in LAYOUTS_2D_ONLY:
+        raise ConfigError("case.layout", f"{c.layout} is 2-D only; in 3-D a case starts "
+                                         f"from the lattice (auto, lattice or, rti, columns)")
+    if cfg.output.right_field == "vorticity":
+        raise ConfigError("output.right_field", "vorticity is a scalar only in 2-D; in 3-D "
+                                                "one of pressure, speed")
+
+
 def _check_physics(cfg: Config) -> list[str]:
     """Keys that only make sense together; returns the warnings."""
     c = cfg.case
@@ -41,19 +71,27 @@ def _check_physics(cfg: Config) -> list[str]:
     return warnings
 
 
-def _check_geometry(cfg: Config, n_particles: int) -> list[str]:
+def _check_geometry(cfg: Config, n_particles: int, bytes_per_particle: int) -> list[str]:
     """The particle count, the box against the lattice, the interface or the drop in
     the box, the snapshot times in the run; returns the warnings."""
     c, o = cfg.case, cfg.output
     warnings = []
     if n_particles > _MAX_PARTICLES:
+        # (2-D: the floor of the measured model, as the message always said)
+        per = _BYTES_PER_PARTICLE if c.dim == 2 else bytes_per_particle
         raise ConfigError("resolution.nx", f"{n_particles} particles need about "
-                          f"{n_particles * _BYTES_PER_PARTICLE / 1e9:.0f} GB; the limit is "
+                          f"{n_particles * per / 1e9:.0f} GB; the limit is "
                           f"{_MAX_PARTICLES} particles")
     cells = c.height / c.width * cfg.resolution.nx
     if abs(cells - round(cells)) > 1e-9 * max(cells, 1.0):
         raise ConfigError("case.height", f"height/width * nx = {cells:g} must be a whole number "
                           "of particle rows (the lattice must fill the box)")
+    if c.dim == 3 and c.depth is not None:
+        cells = c.depth / c.width * cfg.resolution.nx
+        if abs(cells - round(cells)) > 1e-9 * max(cells, 1.0):
+            raise ConfigError("case.depth", f"depth/width * nx = {cells:g} must be a whole "
+                              "number of particle rows (the lattice must fill the box)")
+    up = "z" if c.dim == 3 else "y"
     if c.bond is not None and c.sigma is None and c.density_ratio == 1:
         warnings.append("case.bond with density_ratio 1: Bo = 0 * g H^2 / sigma gives no "
                         "tension; set case.sigma")
@@ -66,11 +104,11 @@ def _check_geometry(cfg: Config, n_particles: int) -> list[str]:
             mean_inside = 0 < c.interface.mean < c.height
             raise ConfigError("case.interface.amplitude" if mean_inside else
                               "case.interface.mean",
-                              f"the interface spans y in [{lo:g}, {hi:g}], outside the box "
+                              f"the interface spans {up} in [{lo:g}, {hi:g}], outside the box "
                               f"(0, {c.height:g})")
     if c.kind == "droplet":
         r = c.drop_radius * c.width
-        if not 0 < r < 0.5 * min(c.width, c.height):
+        if not 0 < r < 0.5 * min(box_lengths(c)):
             raise ConfigError("case.drop_radius", f"the drop must fit in the box, got {c.drop_radius}")
     for t in o.snapshot_times or []:
         if t < 0 or t > cfg.time.t_end + 1e-12:
@@ -83,8 +121,9 @@ def validate(cfg: Config) -> list[str]:
     """Raise ConfigError on invalid values; return a list of warnings."""
     _check_choices(cfg)
     _check_bounds(cfg)
+    _check_dimension(cfg)
     warnings = _check_physics(cfg)
     est = resource_estimate(cfg)
-    warnings += _check_geometry(cfg, est["particles"])
+    warnings += _check_geometry(cfg, est["particles"], est["bytes_per_particle"])
     _check_resources(cfg, est)
     return warnings

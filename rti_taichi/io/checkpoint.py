@@ -79,8 +79,14 @@ def identity_hash(config: dict) -> str:
 
 
 def mismatches(stored: dict, current: dict) -> list[tuple[str, object, object]]:
-    """(key, stored value, current value) of the identity keys that differ."""
+    """(key, stored value, current value) of the identity keys that differ.  A key the
+    stored configuration lacks (written by a release before the key existed, e.g.
+    case.dim) counts as holding its default, which is what that release ran with."""
+    from ..config.schema import Config
+
+    defaults = identity(Config().to_dict())
     a, b = identity(stored), identity(current)
+    a = {**{k: v for k, v in defaults.items() if k not in a}, **a}
     return [(k, a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
 
 
@@ -188,8 +194,12 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
         z = output.load_npz(npz, ("x", "v", "p", "ids"), "checkpoint")
         n = int(meta["n_particles"])
         x, v, p, ids = z["x"], z["v"], z["p"], z["ids"]
-        _need(x.shape == (n, 2) and v.shape == (n, 2) and p.shape == (n,)
-              and ids.shape == (n,), npz, "array shapes")
+        # the dimension is the stored configuration's (checkpoints of releases before
+        # 3-D have no case.dim: 2-D)
+        case = meta["config"].get("case", {}) if isinstance(meta.get("config"), dict) else {}
+        dim = case.get("dim", 2) if isinstance(case, dict) else 2
+        _need(dim in (2, 3) and x.shape == (n, dim) and v.shape == (n, dim)
+              and p.shape == (n,) and ids.shape == (n,), npz, "array shapes")
         _need(x.dtype.kind == "f" and v.dtype.kind == "f" and p.dtype.kind == "f"
               and ids.dtype.kind in "iu", npz, "array types")
         _need(np.array_equal(np.sort(ids), np.arange(n)), npz, "particle ids")

@@ -2,9 +2,10 @@
 
 With ``output.vtk: true`` every snapshot is also written as ::
 
-    RUN_DIR/vtk/snapshot_t<T>.vtp   the fluid particles as vertices (z = 0), with point data
-                                    phase (Int32: 0 light, 1 heavy), velocity (3 components,
-                                    m/s, vz = 0) and pressure (Pa); field data TimeValue = t*
+    RUN_DIR/vtk/snapshot_t<T>.vtp   the fluid particles as vertices (z = 0 in 2-D), with
+                                    point data phase (Int32: 0 light, 1 heavy), velocity
+                                    (3 components, m/s, vz = 0 in 2-D) and pressure (Pa);
+                                    field data TimeValue = t*
     RUN_DIR/vtk/snapshots.pvd       a time-series index of every .vtp in the folder
                                     (rewritten after each snapshot; open this one in ParaView)
 
@@ -54,10 +55,17 @@ def _data_array(name: str, values: np.ndarray, components: int = 1, tuples: bool
 
 
 def polydata_xml(arrays: dict, t_star: float) -> str:
-    """The ``.vtp`` document for one particle state (arrays x, y, vx, vy, p, phase)."""
+    """The ``.vtp`` document for one particle state: arrays x, y, vx, vy, p, phase, and in
+    3-D z and vz (the third coordinate and velocity component; without them both are 0,
+    the plane z = 0 of a 2-D run)."""
     x = np.asarray(arrays["x"], dtype="<f8")
     n = len(x)
-    for name in ("y", "vx", "vy", "p", "phase"):
+    three_d = arrays.get("z") is not None
+    names = ("y", "vx", "vy", "p", "phase") + (("z", "vz") if three_d else ())
+    for name in names:
+        if arrays.get(name) is None:
+            raise ValueError(f"write_snapshot_vtp: no array {name!r} (a 3-D state has z "
+                             f"and vz)")
         if len(arrays[name]) != n:
             raise ValueError(f"write_snapshot_vtp: array {name!r} has {len(arrays[name])} "
                              f"values, x has {n}")
@@ -67,6 +75,9 @@ def polydata_xml(arrays: dict, t_star: float) -> str:
     velocity = np.zeros((n, 3), dtype="<f8")
     velocity[:, 0] = np.asarray(arrays["vx"], dtype="<f8")
     velocity[:, 1] = np.asarray(arrays["vy"], dtype="<f8")
+    if three_d:
+        points[:, 2] = np.asarray(arrays["z"], dtype="<f8")
+        velocity[:, 2] = np.asarray(arrays["vz"], dtype="<f8")
     pressure = np.asarray(arrays["p"], dtype="<f8")
     phase = np.asarray(arrays["phase"]).astype("<i4")
     ids = np.arange(n, dtype="<i8")
@@ -140,7 +151,8 @@ def write_snapshot_vtp(run_dir, t_star: float, arrays: dict) -> Path:
     """Write ``RUN_DIR/vtk/snapshot_t<T>.vtp`` and rewrite ``RUN_DIR/vtk/snapshots.pvd``.
 
     ``t_star`` is the scheduled snapshot time (it names the file and is the time in the
-    index); ``arrays`` has numpy arrays x, y, vx, vy, p, phase of the fluid particles."""
+    index); ``arrays`` has numpy arrays x, y, vx, vy, p, phase of the fluid particles,
+    and z, vz in 3-D (z vertical there; the file's points are then (x, y, z))."""
     vtk_dir = Path(run_dir) / "vtk"
     path = vtk_dir / snapshot_name(t_star)
     output.write_text(path, polydata_xml(arrays, float(t_star)))

@@ -1,17 +1,23 @@
 """Observables of a run, computed from host copies of the fluid state.
 
-y_spike  lowest y of the heavy phase (m above the bottom wall)
-y_bubble highest y of the light phase (m)
+The height is y in 2-D and z in 3-D (:func:`vertical`); the column names are the same in
+both, so that every 2-D tool reads a 3-D run.
+
+y_spike  lowest height of the heavy phase (m above the bottom wall)
+y_bubble highest height of the light phase (m)
 amplitude (y_bubble - y_spike) / 2 (m)
 mode_amplitude |first Fourier mode| of the interface height (m), from the heavy particles:
           for a heavy layer above y = eta(x), sum_heavy e^{i k x} dx^2 = -(W/2) eta_k, so
           a_k = (2 / W) |sum_heavy e^{i k x_i}| dx^2.  Smooth and exact in the linear stage,
           where the particle-quantised tips are not (they move in steps of about dx).
-kinetic_energy  sum m |v|^2 / 2 (J per m of depth); potential_energy sum m g y
+          In 3-D the same projection over the box's horizontal section
+          (:func:`mode_amplitude_3d`).
+kinetic_energy  sum m |v|^2 / 2 (J per m of depth in 2-D, J in 3-D); potential_energy
+          sum m g y
 max_speed (m/s); div_error max |div v| (1/s) over the fluid after the projection
 
 and, for a drop, :func:`laplace` (in summary.json): the pressure jump across its surface
-against Laplace's sigma / R (2-D).
+against Laplace's sigma / R (2-D) or 2 sigma / R (3-D).
 """
 from __future__ import annotations
 
@@ -24,6 +30,11 @@ from ..sph.twins import SUPPORT
 COLUMNS = ["t_star", "t", "dt", "steps", "y_spike", "y_bubble", "amplitude", "mode_amplitude",
            "kinetic_energy", "potential_energy", "max_speed", "div_error",
            "ppe_iterations", "ppe_residual", "dt_limit"]
+
+
+def vertical(arrays: dict) -> np.ndarray:
+    """The height coordinate of fluid_arrays: z in 3-D, y in 2-D (m)."""
+    return arrays["z"] if "z" in arrays else arrays["y"]
 
 
 def tips(y: np.ndarray, phase: np.ndarray) -> tuple[float, float]:
@@ -40,18 +51,43 @@ def mode_amplitude(x: np.ndarray, phase: np.ndarray, width: float, dx: float,
     return float(2.0 / width * dx * dx * abs(np.sum(np.exp(1j * k * xh))))
 
 
+def mode_amplitude_3d(x: np.ndarray, y: np.ndarray, phase: np.ndarray, width: float,
+                      depth: float, dx: float, mode: int = 1,
+                      product: bool = True) -> float:
+    """The interface's first-mode amplitude (m) in a 3-D box from the heavy particles:
+    for a heavy layer above z = eta(x, y), sum_heavy f dx^3 = -int f eta dx dy for a
+    zero-mean f, so that for eta = mean - a cos(k x) cos(k y) (``product``)
+    a = (4 / (W D)) |sum_heavy cos(k_x x) cos(k_y y)| dx^3, and for a single-axis mode
+    a cos(k x), a = (2 / (W D)) |sum_heavy e^{i k x}| dx^3."""
+    heavy = phase == 1
+    kx, ky = 2.0 * math.pi * mode / width, 2.0 * math.pi * mode / depth
+    vol = dx * dx * dx
+    if product:
+        s = np.sum(np.cos(kx * x[heavy]) * np.cos(ky * y[heavy]))
+        return float(4.0 / (width * depth) * vol * abs(s))
+    return float(2.0 / (width * depth) * vol * abs(np.sum(np.exp(1j * kx * x[heavy]))))
+
+
 def row(sim, arrays: dict, div: np.ndarray) -> dict:
     """One diagnostics.csv row for the current state of ``sim``."""
-    y_spike, y_bubble = tips(arrays["y"], arrays["phase"])
+    height = vertical(arrays)
+    y_spike, y_bubble = tips(height, arrays["phase"])
     speed2 = arrays["vx"] ** 2 + arrays["vy"] ** 2
+    itf = sim.cfg.case.interface
+    if "z" in arrays:
+        speed2 = speed2 + arrays["vz"] ** 2
+        a_mode = mode_amplitude_3d(arrays["x"], arrays["y"], arrays["phase"], sim.width,
+                                   sim.lengths[1], sim.d.dx, itf.mode,
+                                   itf.shape == "product")
+    else:
+        a_mode = mode_amplitude(arrays["x"], arrays["phase"], sim.width, sim.d.dx, itf.mode)
     m = sim.mass
     return {
         "t_star": sim.t_star, "t": sim.t, "dt": sim.last.dt, "steps": sim.step_count,
         "y_spike": y_spike, "y_bubble": y_bubble, "amplitude": 0.5 * (y_bubble - y_spike),
-        "mode_amplitude": mode_amplitude(arrays["x"], arrays["phase"], sim.width, sim.d.dx,
-                                         sim.cfg.case.interface.mode),
+        "mode_amplitude": a_mode,
         "kinetic_energy": float(0.5 * np.sum(m * speed2)),
-        "potential_energy": float(np.sum(m * sim.d.gravity * arrays["y"])),
+        "potential_energy": float(np.sum(m * sim.d.gravity * height)),
         "max_speed": float(np.sqrt(speed2.max())),
         "div_error": float(np.abs(div).max()) if len(div) else 0.0,
         "ppe_iterations": sim.last.ppe_iterations, "ppe_residual": sim.last.ppe_residual,
@@ -63,16 +99,18 @@ def laplace(arrays: dict, radius: float, h: float, sigma: float) -> dict:
     """The Laplace jump of a drop of radius ``radius`` (m): the mean pressure (Pa) of the
     particles more than one kernel support (3h) inside its surface minus that of those
     more than 3h outside (the CSF force is spread over the support), about the heavy
-    phase's centroid so that a drifting drop is followed; against sigma / R (Pa), the
-    2-D Laplace law (seed eq. (11) integrated across the interface)."""
+    phase's centroid so that a drifting drop is followed; against the Laplace law (seed
+    eq. (11) integrated across the interface): sigma / R (Pa) in 2-D, 2 sigma / R for a
+    sphere in 3-D (both principal curvatures 1/R)."""
     heavy = arrays["phase"] == 1
-    cx, cy = arrays["x"][heavy].mean(), arrays["y"][heavy].mean()
-    r = np.hypot(arrays["x"] - cx, arrays["y"] - cy)
+    axes = [arrays[a] for a in ("x", "y", "z") if a in arrays]
+    r2 = sum((a - a[heavy].mean()) ** 2 for a in axes)
+    r = np.sqrt(r2) if len(axes) == 3 else np.hypot(*(a - a[heavy].mean() for a in axes))
     reach = SUPPORT * h
     inside, outside = r < radius - reach, r > radius + reach
     jump = (float(arrays["p"][inside].mean() - arrays["p"][outside].mean())
             if inside.any() and outside.any() else math.nan)
-    expected = sigma / radius
+    expected = (len(axes) - 1) * sigma / radius
     return {"jump_pa": jump, "sigma_over_r_pa": expected,
             "relative_error": jump / expected - 1.0 if expected > 0 else math.nan}
 

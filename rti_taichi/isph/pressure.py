@@ -80,7 +80,7 @@ def _assemble(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax: ti.
     for i in range(n):
         vi = 1.0 / st.psi[i]
         start = indptr[i]
-        g = ti.Matrix.zero(ti.f64, 2, 2)
+        g = ti.Matrix.zero(ti.f64, st.dim, st.dim)
         ghost_rhs = 0.0
         diag = 0.0
         cnt = 1
@@ -91,7 +91,7 @@ def _assemble(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax: ti.
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
             xij = st.x[i] - st.x[j]
-            f = kernel_f(xij.norm(), h)
+            f = kernel_f(xij.norm(), h, st.dim)
             g += (st.vstar[j] - st.vstar[i]).outer_product(f * xij) / st.psi[j]
             e = -vi / st.psi[j] * 2.0 / (st.rho[i] + st.rho[j]) * f
             col = st.src[j]
@@ -113,8 +113,8 @@ def _assemble(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax: ti.
                     data[start + slot] -= e
         c = st.corr[i]
         div = 0.0
-        for a in ti.static(range(2)):
-            for bb in ti.static(range(2)):
+        for a in ti.static(range(st.dim)):
+            for bb in ti.static(range(st.dim)):
                 div += c[a, bb] * g[a, bb]
         st.div[i] = div
         source = div / dt + relax * (psi0 - st.psi[i]) / (psi0 * dt * dt)
@@ -273,10 +273,10 @@ def project_velocity(st: ti.template(), h: ti.f64, dt: ti.f64):
     which is the usual corrected gradient divided by rho_i inside one phase and keeps a
     light particle next to a heavy one from feeling the heavy side's full gradient."""
     for i in range(st.n_fluid):
-        g = ti.Vector([0.0, 0.0])
+        g = ti.Vector.zero(ti.f64, st.dim)
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
             xij = st.x[i] - st.x[j]
             g += 2.0 * (st.p[j] - st.p[i]) / (st.rho[i] + st.rho[j]) / st.psi[j] * \
-                kernel_f(xij.norm(), h) * xij
+                kernel_f(xij.norm(), h, st.dim) * xij
         st.v[i] = st.vstar[i] - dt * (st.corr[i] @ g)

@@ -33,13 +33,13 @@ def compute_shift(st: ti.template(), coeff: ti.f64, umax_dt: ti.f64, max_shift: 
     must be filled (no-slip) when correct_velocity is set."""
     for i in range(st.n_fluid):
         nn = st.n_nbr[i]
-        d = ti.Vector([0.0, 0.0])
+        d = ti.Vector.zero(ti.f64, st.dim)
         if nn > 0:
             rsum = 0.0
             for k in range(nn):
                 rsum += (st.x[i] - st.x[st.nbr[i, k]]).norm()
             rbar = rsum / nn
-            acc = ti.Vector([0.0, 0.0])
+            acc = ti.Vector.zero(ti.f64, st.dim)
             for k in range(nn):
                 xij = st.x[i] - st.x[st.nbr[i, k]]
                 r = xij.norm()
@@ -52,7 +52,7 @@ def compute_shift(st: ti.template(), coeff: ti.f64, umax_dt: ti.f64, max_shift: 
             dn = d.norm()
             if dn > max_shift:
                 d *= max_shift / dn
-        dv = ti.Vector([0.0, 0.0])
+        dv = ti.Vector.zero(ti.f64, st.dim)
         if correct_velocity and nn > 0:
             dv = velocity_gradient(st, i, h) @ d
         st.shift[i] = d
@@ -60,16 +60,20 @@ def compute_shift(st: ti.template(), coeff: ti.f64, umax_dt: ti.f64, max_shift: 
 
 
 @ti.kernel
-def apply_shift(st: ti.template(), width: ti.f64, height: ti.f64, margin: ti.f64,
-                periodic: ti.i32):
+def apply_shift(st: ti.template(), margin: ti.f64, periodic: ti.i32):
+    """x += shift, v += shift_dv, kept within ``margin`` (m) of the walls of st.box (the
+    horizontal axes are not walls when ``periodic``)."""
+    box = st.box[None]
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
     for i in range(st.n_fluid):
         st.v[i] += st.shift_dv[i]
         x = st.x[i] + st.shift[i]
-        if not periodic:
-            # a shift is a smoothing move, not dynamics: it must not cross a wall
-            x[0] = ti.min(ti.max(x[0], ti.min(margin, st.x[i][0])),
-                          ti.max(width - margin, st.x[i][0]))
-        x[1] = ti.min(ti.max(x[1], ti.min(margin, st.x[i][1])),
-                      ti.max(height - margin, st.x[i][1]))
+        for a in ti.static(range(st.dim)):
+            wall = 1
+            if ti.static(a < st.dim - 1):   # a horizontal axis: walls unless periodic
+                wall = 1 - periodic
+            if wall:
+                # a shift is a smoothing move, not dynamics: it must not cross a wall
+                x[a] = ti.min(ti.max(x[a], ti.min(margin, st.x[i][a])),
+                              ti.max(box[a] - margin, st.x[i][a]))
         st.x[i] = x

@@ -62,31 +62,35 @@ def advect(st: ti.template(), dt: ti.f64):
 
 
 @ti.kernel
-def wrap_periodic(st: ti.template(), width: ti.f64):
+def wrap_periodic(st: ti.template()):
+    """Back into the box along the periodic (horizontal) axes."""
+    box = st.box[None]
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
     for i in range(st.n_fluid):
-        x = st.x[i][0]
-        if x < 0.0:
-            st.x[i][0] = x + width
-        elif x >= width:
-            st.x[i][0] = x - width
+        for a in ti.static(range(st.dim - 1)):
+            x = st.x[i][a]
+            if x < 0.0:
+                st.x[i][a] = x + box[a]
+            elif x >= box[a]:
+                st.x[i][a] = x - box[a]
 
 
 @ti.kernel
-def extremes(st: ti.template(), width: ti.f64, height: ti.f64, periodic: ti.i32,
-             out: ti.types.ndarray()):
-    """out = [max |v|, max |acc|, #non-finite values, #particles outside the box,
-    lowest y of the heavy phase].  Max, min and integer counts are exact under any
-    reduction order, so this stays deterministic."""
+def extremes(st: ti.template(), periodic: ti.i32, out: ti.types.ndarray()):
+    """out = [max |v|, max |acc|, #non-finite values, #particles outside the box
+    st.box, lowest height (the last coordinate) of the heavy phase].  Max, min and
+    integer counts are exact under any reduction order, so this stays deterministic."""
+    box = st.box[None]
+    up = st.dim - 1
     for q in range(4):
         out[q] = 0.0
-    out[4] = height
+    out[4] = box[up]
     for i in range(st.n_fluid):
         sp = st.v[i].norm()
         ac = st.acc[i].norm()
         x = st.x[i]
         bad = 0
-        for c in ti.static(range(2)):
+        for c in ti.static(range(st.dim)):
             if not (ti.abs(st.v[i][c]) < 1e300) or not (ti.abs(x[c]) < 1e300):
                 bad = 1
         if not (ti.abs(st.p[i]) < 1e300):
@@ -96,24 +100,26 @@ def extremes(st: ti.template(), width: ti.f64, height: ti.f64, periodic: ti.i32,
         else:
             ti.atomic_max(out[0], sp)
             ti.atomic_max(out[1], ac)
-        outside = (x[1] < 0.0) or (x[1] > height)
+        outside = (x[up] < 0.0) or (x[up] > box[up])
         if not periodic:
-            outside = outside or (x[0] < 0.0) or (x[0] > width)
+            for c in ti.static(range(st.dim - 1)):
+                outside = outside or (x[c] < 0.0) or (x[c] > box[c])
         if outside:
             ti.atomic_add(out[3], 1.0)
         if st.colour[i] == 1:
-            ti.atomic_min(out[4], x[1])
+            ti.atomic_min(out[4], x[up])
 
 
 @ti.kernel
 def top_row_offset(st: ti.template(), p: ti.types.ndarray(), y_top: ti.f64, height: ti.f64,
                    gravity: ti.f64) -> ti.math.vec2:
-    """(sum, count) over particles above y_top of p_i - rho_i g (height - y_i).  Serial:
-    a fixed summation order keeps the gauge, and so the run, bit-reproducible."""
+    """(sum, count) over particles above y_top of p_i - rho_i g (height - y_i), y the
+    vertical (last) coordinate.  Serial: a fixed summation order keeps the gauge, and so
+    the run, bit-reproducible."""
     acc = ti.Vector([0.0, 0.0])
     ti.loop_config(serialize=True)
     for i in range(st.n_fluid):
-        y = st.x[i][1]
+        y = st.x[i][st.dim - 1]
         if y > y_top:
             acc += ti.Vector([p[i] - st.rho[i] * gravity * (height - y), 1.0])
     return acc
@@ -149,17 +155,20 @@ class Simulation:
     """One ISPH simulation of a configured case (state in Taichi fields)."""
 
     def __init__(self, cfg: Config, layout: tuple | None = None):
-        """``layout`` = (positions (n, 2), colours (n,)) replaces the case's lattice (used
-        by verification tests that need particles on other arrangements)."""
+        """``layout`` = (positions (n, dim), colours (n,)) replaces the case's lattice
+        (used by verification tests that need particles on other arrangements)."""
         self.cfg = cfg
         self.d = d = cfg.derived()
         c, s = cfg.case, cfg.solver
+        # the box (m): width along x, (depth along y,) height along the vertical, the last
+        self.dim, self.lengths = d.dim, tuple(d.lengths)
         self.width, self.height = c.width, c.height
         self.periodic = c.sides == "periodic"
         self.h = d.h
         self.reach = SUPPORT * d.h
         pos, vel, colour, rho, mu, p = initial_state(cfg, layout)
-        self.st = ParticleState(len(pos), d.nx, d.ny, s.h_over_dx, s.neighbour_capacity)
+        self.st = ParticleState(len(pos), d.counts, s.h_over_dx, s.neighbour_capacity)
+        self.st.set_box(self.lengths)
         self.st.load(pos, vel, colour, rho, mu, p)
         # Particles are renumbered by cell from time to time (see reorder); ``ids`` maps
         # the current slot to the particle's original number.  colour/rho are in slot
@@ -168,12 +177,16 @@ class Simulation:
         self.colour0, self.rho0 = colour.copy(), rho.copy()
         self.rho = rho
         self.colour = colour
-        self.mass = rho * d.dx * d.dx
-        self.grid = NeighbourGrid(self.st, c.width, c.height, self.reach)
+        # rho dx^dim, multiplied in this order ((rho dx) dx in 2-D, as ever: the energies
+        # of diagnostics.csv stay bit-identical)
+        self.mass = rho
+        for _ in range(self.dim):
+            self.mass = self.mass * d.dx
+        self.grid = NeighbourGrid(self.st, self.lengths, self.reach)
         self.ppe = PressureSolver(self.st, tol=s.ppe_tol, maxiter=s.ppe_maxiter,
                                   rebuild_every=s.amg_rebuild_every,
                                   rebuild_iters=s.amg_rebuild_iters,
-                                  psi0=1.0 / d.dx ** 2, relax=s.density_relaxation)
+                                  psi0=1.0 / d.dx ** self.dim, relax=s.density_relaxation)
         self.p = p.astype(np.float64).copy()
         self.t = 0.0
         self.step_count = 0
@@ -202,7 +215,7 @@ class Simulation:
         geometry at the current positions."""
         st, h = self.st, self.h
         t0 = time.perf_counter()
-        boundary.rebuild(st, self.width, self.height, self.reach, self.periodic)
+        boundary.rebuild(st, self.reach, self.periodic)
         self.grid.build()
         self.timers.neighbours += time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -227,15 +240,17 @@ class Simulation:
 
     # ------------------------------------------------------------------- step
     def reorder(self) -> bool:
-        """Renumber the particles in row-major order of cells of size h.  The lattice
-        starts in that order, but the flow scrambles it, and neighbour loops then read
-        memory all over the arrays.  Stable sort: deterministic.  Returns whether the
-        order changed (the AMG hierarchy, built for the old numbering, is dropped)."""
+        """Renumber the particles in row-major order of cells of size h (x fastest).  The
+        lattice starts in that order, but the flow scrambles it, and neighbour loops
+        then read memory all over the arrays.  Stable sort: deterministic.  Returns
+        whether the order changed (the AMG hierarchy, built for the old numbering, is
+        dropped)."""
         st, n = self.st, self.st.n_fluid
         x = st.x.to_numpy()[:n]
-        ncx = int(self.width / self.h) + 2
-        key = (np.floor(x[:, 1] / self.h).astype(np.int64) * ncx
-               + np.floor(x[:, 0] / self.h).astype(np.int64))
+        key = np.zeros(n, np.int64)
+        for a in reversed(range(self.dim)):
+            key = key * (int(self.lengths[a] / self.h) + 2) \
+                + np.floor(x[:, a] / self.h).astype(np.int64)
         perm = np.argsort(key, kind="stable")
         if np.array_equal(perm, np.arange(n)):
             return False
@@ -307,11 +322,10 @@ class Simulation:
             shifting.compute_shift(st, s.shifting, self.max_speed * dt, s.shifting_max * d.dx,
                                    int(s.shifting_interface == "tangential"),
                                    int(s.shifting_velocity_correction), h)
-            shifting.apply_shift(st, self.width, self.height, SHIFT_WALL_MARGIN * d.dx,
-                                 int(self.periodic))
+            shifting.apply_shift(st, SHIFT_WALL_MARGIN * d.dx, int(self.periodic))
         if self.periodic:
-            wrap_periodic(st, self.width)
-        extremes(st, self.width, self.height, int(self.periodic), self._ext)
+            wrap_periodic(st)
+        extremes(st, int(self.periodic), self._ext)
         self.timers.correction += time.perf_counter() - t0
         self.t += dt
         self.step_count += 1
@@ -343,7 +357,7 @@ class Simulation:
     # ------------------------------------------------------------ host views
     @property
     def y_spike(self) -> float:
-        """Lowest y of the heavy phase after the last step (m)."""
+        """Lowest height (y in 2-D, z in 3-D) of the heavy phase after the last step (m)."""
         return float(self._ext[4])
 
     @property
@@ -351,11 +365,19 @@ class Simulation:
         return self.t / self.d.time_unit
 
     def fluid_arrays(self) -> dict:
+        """Host copies in original particle order: x, y (, z), vx, vy (, vz) (m, m/s),
+        p (Pa), phase; the vertical is y in 2-D and z in 3-D."""
         st, n = self.st, self.st.n_fluid
         x = self.by_id(st.x.to_numpy()[:n])
         v = self.by_id(st.v.to_numpy()[:n])
-        return {"x": x[:, 0].copy(), "y": x[:, 1].copy(), "vx": v[:, 0].copy(),
-                "vy": v[:, 1].copy(), "p": self.by_id(self.p), "phase": self.colour0.copy()}
+        out = {}
+        for a, name in enumerate("xyz"[:self.dim]):
+            out[name] = x[:, a].copy()
+        for a, name in enumerate(("vx", "vy", "vz")[:self.dim]):
+            out[name] = v[:, a].copy()
+        out["p"] = self.by_id(self.p)
+        out["phase"] = self.colour0.copy()
+        return out
 
     # ------------------------------------------------------------ checkpoints
     def get_state(self) -> dict:

@@ -29,10 +29,11 @@ from ..sph.operators import grad_w, gradient
 
 # Guards of the curvature's moment matrix M, which is summed over the interface
 # neighbours only (a band a few rows wide), so it is far from the identity of a
-# full support (det 1, trace DIM = 2) and smaller guards than twins.MOMENT_DET_MIN apply:
+# full support (det 1, trace d = 2 or 3) and smaller guards than twins.MOMENT_DET_MIN
+# apply:
 # CURVATURE_DET_MIN, of det M (full-support value 1): below it the band is too thin or
-#   one-sided to invert M, and the isotropic estimate div n = 2 tr(G) / tr(M) is used;
-# CURVATURE_TRACE_MIN, of tr M (full-support value 2): below it particle i has
+#   one-sided to invert M, and the isotropic estimate div n = d tr(G) / tr(M) is used;
+# CURVATURE_TRACE_MIN, of tr M (full-support value d): below it particle i has
 #   (almost) no interface neighbours, and its raw curvature is 0.
 CURVATURE_DET_MIN = 1e-3
 CURVATURE_TRACE_MIN = 1e-6
@@ -46,7 +47,7 @@ def _flag(st: ti.template(), i: ti.i32, h: ti.f64, threshold: ti.f64):
     g = st.grad_c[i]
     gn = g.norm()
     st.interface[i] = 0
-    st.normal[i] = ti.Vector([0.0, 0.0])
+    st.normal[i] = ti.Vector.zero(ti.f64, st.dim)
     if gn * h > threshold:
         st.interface[i] = 1
         st.normal[i] = g / gn
@@ -74,8 +75,8 @@ def curvature(st: ti.template(), h: ti.f64):
     for i in range(st.n_fluid):
         kappa = 0.0
         if st.interface[i]:
-            m = ti.Matrix.zero(ti.f64, 2, 2)
-            g = ti.Matrix.zero(ti.f64, 2, 2)  # sum (n_j - n_i) (x) grad W / psi_j
+            m = ti.Matrix.zero(ti.f64, st.dim, st.dim)
+            g = ti.Matrix.zero(ti.f64, st.dim, st.dim)  # sum (n_j - n_i) (x) grad W / psi_j
             for k in range(st.n_nbr[i]):
                 j = st.nbr[i, k]
                 if st.interface[j]:
@@ -90,7 +91,7 @@ def curvature(st: ti.template(), h: ti.f64):
             else:
                 tr = m.trace()
                 if tr > CURVATURE_TRACE_MIN:
-                    div = 2.0 * g.trace() / tr
+                    div = st.dim * g.trace() / tr
             kappa = -div
         st.curvature_raw[i] = kappa
 
@@ -112,13 +113,13 @@ def smooth_curvature(st: ti.template(), h: ti.f64):
         num = 0.0
         den = 0.0
         if st.interface[i]:
-            w0 = kernel_w(0.0, h) * st.grad_c[i].norm()
+            w0 = kernel_w(0.0, h, st.dim) * st.grad_c[i].norm()
             num = w0 * st.curvature_raw[i]
             den = w0
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
             if st.interface[j]:
-                w = kernel_w((st.x[i] - st.x[j]).norm(), h) * st.grad_c[j].norm()
+                w = kernel_w((st.x[i] - st.x[j]).norm(), h, st.dim) * st.grad_c[j].norm()
                 num += w * st.curvature_raw[st.src[j]]
                 den += w
         if den > 0.0:

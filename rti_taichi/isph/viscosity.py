@@ -27,13 +27,21 @@ Two Laplacians are available (``solver.viscous_form``):
 import taichi as ti
 
 from ..sph.kernel import kernel_f
-from ..sph.operators import DIM
+
+
+@ti.func
+def _down(st: ti.template(), gravity: ti.f64):
+    """The gravity vector (0, -g) or (0, 0, -g) (m/s^2): the vertical is the last axis."""
+    g = ti.Vector.zero(ti.f64, st.dim)
+    g[st.dim - 1] = -gravity
+    return g
 
 
 @ti.kernel
 def viscous_and_gravity(st: ti.template(), h: ti.f64, gravity: ti.f64, divfree: ti.i32,
                         full_stress: ti.i32, rho_interface: ti.f64):
-    """acc_i = (1/rho) div(T)_i + g, with g = (0, -gravity) (m/s^2), T of eq. (10).
+    """acc_i = (1/rho) div(T)_i + g, with g = -gravity along the vertical, the last
+    axis (m/s^2), T of eq. (10).
     Needs no-slip ghost velocities (boundary.fill_ghost_velocity_noslip).
 
     full_stress adds (grad v)^T . grad mu, the part of div(mu (grad v + grad v^T)) that
@@ -45,18 +53,18 @@ def viscous_and_gravity(st: ti.template(), h: ti.f64, gravity: ti.f64, divfree: 
     strength (mu_h - mu_l)/rho_l, 100 nu at density ratio 100, far past the viscous time
     step limit (the ratio-100 case diverged at t* = 0.95)."""
     for i in range(st.n_fluid):
-        s = ti.Vector([0.0, 0.0])
-        g_mu = ti.Vector([0.0, 0.0])
-        g_v = ti.Matrix.zero(ti.f64, 2, 2)
+        s = ti.Vector.zero(ti.f64, st.dim)
+        g_mu = ti.Vector.zero(ti.f64, st.dim)
+        g_v = ti.Matrix.zero(ti.f64, st.dim, st.dim)
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
             xij = st.x[i] - st.x[j]
             r2 = xij.norm_sqr()
             mu_ij = 2.0 * st.mu[i] * st.mu[j] / (st.mu[i] + st.mu[j])
-            f = kernel_f(ti.sqrt(r2), h) / st.psi[j]
+            f = kernel_f(ti.sqrt(r2), h, st.dim) / st.psi[j]
             vij = st.v[i] - st.v[j]
             if divfree:
-                s += (DIM + 2) * mu_ij * vij.dot(xij) * f / r2 * xij
+                s += (st.dim + 2) * mu_ij * vij.dot(xij) * f / r2 * xij
             else:
                 s += mu_ij * vij * f
             if full_stress:
@@ -66,7 +74,7 @@ def viscous_and_gravity(st: ti.template(), h: ti.f64, gravity: ti.f64, divfree: 
                 g_v -= vij.outer_product(f * xij)
         lap = 2.0 * st.lap_norm[i] * s / st.rho[i]
         st.visc[i] = lap
-        acc = lap + ti.Vector([0.0, -gravity])
+        acc = lap + _down(st, gravity)
         if full_stress:
             c = st.corr[i]
             acc += (g_v @ c.transpose()).transpose() @ (c @ g_mu) / rho_interface
@@ -77,11 +85,11 @@ def viscous_and_gravity(st: ti.template(), h: ti.f64, gravity: ti.f64, divfree: 
 def _morris_laplacian(st: ti.template(), u: ti.template(), i: ti.i32, h: ti.f64):
     """(1/rho_i) div(mu grad u)_i with the renormalised Morris form (m/s^2 for u in m/s),
     as in viscous_and_gravity."""
-    s = ti.Vector([0.0, 0.0])
+    s = ti.Vector.zero(ti.f64, st.dim)
     for k in range(st.n_nbr[i]):
         j = st.nbr[i, k]
         mu_ij = 2.0 * st.mu[i] * st.mu[j] / (st.mu[i] + st.mu[j])
-        s += mu_ij * (u[i] - u[j]) * kernel_f((st.x[i] - st.x[j]).norm(), h) / st.psi[j]
+        s += mu_ij * (u[i] - u[j]) * kernel_f((st.x[i] - st.x[j]).norm(), h, st.dim) / st.psi[j]
     return 2.0 * st.lap_norm[i] * s / st.rho[i]
 
 

@@ -155,6 +155,15 @@ class CaptionsMixin:
                           c0 + bw * 0.75)):
             dr.text((xc, r0 - lw - 0.35 * fs), text, fill=TEXT, font=self._font_small,
                     anchor="ms")
+        self._draw_side_panel(dr)
+        return np.asarray(im, dtype=np.uint8).copy()
+
+    def _draw_side_panel(self, dr) -> None:
+        """The static part of the side panel (case lines, phase legend, colour bar,
+        length scale), shared by the 2-D and the 3-D frames."""
+        r0, _ = self.box_origin
+        bh, _ = self.box_shape
+        fs = self.font_px
         # panel: case lines under the (dynamic) time line
         px = self._panel_x + int(round(0.3 * fs))
         y = r0 + int(round(2.0 * fs))
@@ -197,7 +206,6 @@ class CaptionsMixin:
             dr.line([xe, yb - th - int(0.35 * fs), xe, yb - 1], fill=TEXT, width=1)
         dr.text((px + Lpx / 2, yb - th - int(0.5 * fs)), fmt_length(L), fill=TEXT,
                 font=self._font_small, anchor="ms")
-        return np.asarray(im, dtype=np.uint8).copy()
 
     def _draw_dynamic(self, canvas: np.ndarray, t_star: float, lo: float, hi: float):
         """t* line and colour-bar tick labels (on a crop of the panel only)."""

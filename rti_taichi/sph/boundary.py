@@ -19,74 +19,80 @@ were reflected):
   across the mirror:  p_g = p_src + rho_src v*_src . (x_g - x_src) / dt.  At rest
   v* = g dt and this is exactly the hydrostatic mirror, so walls hold a fluid at rest.
 
-:func:`make_ghosts` is written for 2-D (the 3 x 3 images of a rectangle); the rest takes
-the dimension from ``twins.DIM``.
+Every kernel here works in 2-D and 3-D (the state's ``dim``): mirrors across the faces,
+and across two or three of them at the edges and corners of a 3-D box.
 """
+
+import itertools
 
 import taichi as ti
 
 from .particles import ParticleState
-from .twins import DIM
+
+
+# The image offsets of a box, one per axis: 0 the particle's own coordinate, 1 its image
+# across the low wall (or the periodic copy from the high side), 2 across the high wall;
+# every combination but all zeros, first axis outermost.  In 2-D that is the loop
+# "for ax in 0..2: for ay in 0..2" of before, so the ghost order (and every neighbour
+# sum) is unchanged; in 3-D the 26 images of faces, edges and corners.
+_IMAGES = {dim: [o for o in itertools.product(range(3), repeat=dim) if any(o)]
+           for dim in (2, 3)}
 
 
 @ti.kernel
-def make_ghosts(st: ti.template(), width: ti.f64, height: ti.f64, reach: ti.f64,
-                periodic: ti.i32) -> ti.i32:
-    """Rebuild all ghosts from the fluid positions; returns the ghost count, or -1 on
-    overflow.  Serial on purpose: the ghost order then never changes between runs, which
+def make_ghosts(st: ti.template(), reach: ti.f64, periodic: ti.i32) -> ti.i32:
+    """Rebuild all ghosts from the fluid positions in the box ``st.box``; returns the
+    ghost count, or -1 on overflow.  Periodic sides are the horizontal axes (all but the
+    last).  Serial on purpose: the ghost order then never changes between runs, which
     keeps every neighbour sum, and so the whole run, bit-for-bit reproducible."""
     n = st.n_fluid
+    box = st.box[None]
     st.n_ghost[None] = 0
     st.nbr_overflow[None] = 0
     ti.loop_config(serialize=True)
     for i in range(n):
         xi = st.x[i]
-        # candidate images along x: [original, left, right]; along y: [orig, bottom, top]
-        for ax in range(3):
-            for ay in range(3):
-                if ax == 0 and ay == 0:
-                    continue
-                gx = xi[0]
-                gy = xi[1]
-                rx = 0
-                ry = 0
-                ok = 1
-                if ax == 1:
-                    ok = ok * (xi[0] < reach)
-                    if periodic:
-                        gx = xi[0] + width
+        for o in ti.static(_IMAGES[st.dim]):
+            g = xi
+            r = ti.Vector.zero(ti.i32, st.dim)
+            ok = 1
+            for a in ti.static(range(st.dim)):
+                if ti.static(o[a] == 1):
+                    ok = ok * (xi[a] < reach)
+                    if ti.static(a < st.dim - 1):
+                        if periodic:
+                            g[a] = xi[a] + box[a]
+                        else:
+                            g[a] = -xi[a]
+                            r[a] = 1
                     else:
-                        gx = -xi[0]
-                        rx = 1
-                elif ax == 2:
-                    ok = ok * (xi[0] > width - reach)
-                    if periodic:
-                        gx = xi[0] - width
+                        g[a] = -xi[a]
+                        r[a] = 1
+                elif ti.static(o[a] == 2):
+                    ok = ok * (xi[a] > box[a] - reach)
+                    if ti.static(a < st.dim - 1):
+                        if periodic:
+                            g[a] = xi[a] - box[a]
+                        else:
+                            g[a] = 2.0 * box[a] - xi[a]
+                            r[a] = 1
                     else:
-                        gx = 2.0 * width - xi[0]
-                        rx = 1
-                if ay == 1:
-                    ok = ok * (xi[1] < reach)
-                    gy = -xi[1]
-                    ry = 1
-                elif ay == 2:
-                    ok = ok * (xi[1] > height - reach)
-                    gy = 2.0 * height - xi[1]
-                    ry = 1
-                if ok:
-                    count = st.n_ghost[None]
-                    g = n + count
-                    if count < st.ghost_cap:
-                        st.x[g] = ti.Vector([gx, gy])
-                        st.src[g] = i
-                        st.refl[g] = ti.Vector([rx, ry])
-                        st.gdisp[g] = ti.Vector([(gx - xi[0]) * rx, (gy - xi[1]) * ry])
-                        st.colour[g] = st.colour[i]
-                        st.rho[g] = st.rho[i]
-                        st.mu[g] = st.mu[i]
-                        st.n_ghost[None] = count + 1
-                    else:
-                        st.nbr_overflow[None] = 1
+                        g[a] = 2.0 * box[a] - xi[a]
+                        r[a] = 1
+            if ok:
+                count = st.n_ghost[None]
+                gi = n + count
+                if count < st.ghost_cap:
+                    st.x[gi] = g
+                    st.src[gi] = i
+                    st.refl[gi] = r
+                    st.gdisp[gi] = (g - xi) * ti.cast(r, ti.f64)
+                    st.colour[gi] = st.colour[i]
+                    st.rho[gi] = st.rho[i]
+                    st.mu[gi] = st.mu[i]
+                    st.n_ghost[None] = count + 1
+                else:
+                    st.nbr_overflow[None] = 1
     res = st.n_ghost[None]
     if st.nbr_overflow[None]:
         res = -1
@@ -94,10 +100,10 @@ def make_ghosts(st: ti.template(), width: ti.f64, height: ti.f64, reach: ti.f64,
 
 
 @ti.func
-def ghost_velocity_noslip(st: ti.template(), f: ti.template(), g: ti.i32) -> ti.math.vec2:
+def ghost_velocity_noslip(st: ti.template(), f: ti.template(), g: ti.i32):
     s = st.src[g]
     out = f[s]
-    if st.refl[g][0] + st.refl[g][1] > 0:
+    if st.refl[g].sum() > 0:
         out = -f[s]
     return out
 
@@ -115,7 +121,7 @@ def fill_ghost_scalars(st: ti.template()):
         st.interface[g] = st.interface[s]
         n = st.normal[s]
         r = st.refl[g]
-        for c in ti.static(range(DIM)):
+        for c in ti.static(range(st.dim)):
             if r[c] == 1:
                 n[c] = -n[c]
         st.normal[g] = n
@@ -147,9 +153,9 @@ def fill_ghost_pressure(st: ti.template(), dt: ti.f64):
         st.p[g] = st.p[s] + st.rho[s] * st.vstar[s].dot(st.gdisp[g]) / dt
 
 
-def rebuild(st: ParticleState, width: float, height: float, reach: float,
-            periodic: bool) -> int:
-    count = make_ghosts(st, width, height, reach, int(periodic))
+def rebuild(st: ParticleState, reach: float, periodic: bool) -> int:
+    """All ghosts of the box ``st.box`` (ParticleState.set_box)."""
+    count = make_ghosts(st, reach, int(periodic))
     if count < 0:
         raise RuntimeError(f"ghost capacity {st.ghost_cap} exceeded: the fluid is compressed "
                            "against a wall far beyond its initial spacing")

@@ -1,4 +1,4 @@
-"""Cell-linked-list neighbour search with a bounded neighbour table.
+"""Cell-linked-list neighbour search with a bounded neighbour table, in 2-D and 3-D.
 
 Cells of size 1.5h (half the kernel support, :data:`CELLS_PER_REACH`) cover the box plus
 a margin of 3h for the ghosts.
@@ -6,6 +6,7 @@ Particles are counted per cell in parallel, then placed in index order by a seri
 so every neighbour list comes out in the same order on every run (bit-reproducible sums).
 """
 
+import itertools
 import math
 
 import taichi as ti
@@ -18,28 +19,35 @@ class NeighbourOverflow(RuntimeError):
 
 
 # Cells per kernel support: cells of reach / CELLS_PER_REACH, so a particle's candidates
-# are the (2 C + 1)^2 cells around its own.  With C = 2 that is 5 x 5 cells of 1.5h, an
-# area of 56 h^2 searched for the ~28 neighbours within 3h, against 81 h^2 with cells of
-# 3h (3 x 3); a row of the stencil is one contiguous range of the cell-sorted list.
+# are the (2 C + 1)^d cells around its own.  With C = 2 in 2-D that is 5 x 5 cells of
+# 1.5h, an area of 56 h^2 searched for the ~28 neighbours within 3h, against 81 h^2 with
+# cells of 3h (3 x 3); in 3-D 5^3 cells, 422 h^3 for ~113 neighbours against 729 h^3.  A
+# row of the stencil (along x) is one contiguous range of the cell-sorted list.
 CELLS_PER_REACH = 2
 
 
-def _shape(width: float, height: float, reach: float) -> tuple[int, int, float]:
-    """(cells across, cells up, reach (m)): a grid's size, and every number about it
-    that its kernel compiles in as a constant (the cells cover the box plus a margin of
-    one reach for the ghosts)."""
+def _shape(lengths, reach: float) -> tuple:
+    """(cells along each axis, reach (m)): a grid's size, and every number about it that
+    its kernel compiles in as a constant (the cells cover the box plus a margin of one
+    reach for the ghosts)."""
     reach = float(reach)
     cell = reach / CELLS_PER_REACH
-    return (int(math.ceil((width + 2 * reach) / cell)) + 1,
-            int(math.ceil((height + 2 * reach) / cell)) + 1, reach)
+    return (tuple(int(math.ceil((a + 2 * reach) / cell)) + 1 for a in lengths), reach)
+
+
+# The stencil's rows: offsets of the cells along the axes after the first (y in 2-D,
+# (y, z) in 3-D), each row a contiguous range of cells along x.  In 2-D the order is
+# the loop dy = -C..C of before, so the neighbour lists (and every sum) are unchanged.
+_ROWS = {dim: [tuple(reversed(o)) for o in itertools.product(
+    range(-CELLS_PER_REACH, CELLS_PER_REACH + 1), repeat=dim - 1)] for dim in (2, 3)}
 
 
 @ti.data_oriented
 class NeighbourGrid:
-    def __new__(cls, st: ParticleState, width: float, height: float, reach: float):
+    def __new__(cls, st: ParticleState, lengths, reach: float):
         # the grid that an earlier simulation on the same (pooled) state closed, when
         # the box is the same: its kernel is found compiled (see particles._IdlePool)
-        shape = _shape(width, height, reach)
+        shape = _shape(lengths, reach)
         self = st._idle_grids.pop(shape, None)
         if self is None:
             self = super().__new__(cls)
@@ -47,14 +55,18 @@ class NeighbourGrid:
         self._shape = shape
         return self
 
-    def __init__(self, st: ParticleState, width: float, height: float, reach: float):
+    def __init__(self, st: ParticleState, lengths, reach: float):
         if self._tree is not None:  # from the pool: back to the state of new fields
             zero_fields(self)
             return
-        self.ncx, self.ncy, self.reach = self._shape
+        self.nc, self.reach = self._shape
+        if len(self.nc) != st.dim:
+            raise ValueError(f"a {len(self.nc)}-D grid for a {st.dim}-D state")
+        self.ncx, self.dim = self.nc[0], len(self.nc)
         self.cell = self.reach / CELLS_PER_REACH
         self.origin = -self.reach
-        ncell = self.ncx * self.ncy
+        ncell = math.prod(self.nc)
+        self.ncell = ncell
         # a tree of its own, freed by destroy() (see ParticleState)
         fb = ti.FieldsBuilder()
         sizes = (ncell, ncell + 1, ncell, st.cap, st.cap)
@@ -85,11 +97,21 @@ class NeighbourGrid:
             tree.destroy()
 
     @ti.func
-    def cell_of(self, x: ti.math.vec2) -> ti.math.ivec2:
-        cx = ti.cast(ti.floor((x[0] - self.origin) / self.cell), ti.i32)
-        cy = ti.cast(ti.floor((x[1] - self.origin) / self.cell), ti.i32)
-        return ti.Vector([ti.min(ti.max(cx, 0), self.ncx - 1),
-                          ti.min(ti.max(cy, 0), self.ncy - 1)])
+    def cell_of(self, x):
+        """The cell (integer vector) of position x, clamped to the grid."""
+        c = ti.Vector.zero(ti.i32, self.dim)
+        for a in ti.static(range(self.dim)):
+            ca = ti.cast(ti.floor((x[a] - self.origin) / self.cell), ti.i32)
+            c[a] = ti.min(ti.max(ca, 0), self.nc[a] - 1)
+        return c
+
+    @ti.func
+    def _flat(self, c) -> ti.i32:
+        """Row-major cell number, x fastest: (c_z n_y + c_y) n_x + c_x."""
+        k = c[self.dim - 1]
+        for a in ti.static(range(self.dim - 2, -1, -1)):
+            k = k * self.nc[a] + c[a]
+        return k
 
     @ti.kernel
     def _build(self, st: ti.template()) -> ti.i32:
@@ -98,12 +120,11 @@ class NeighbourGrid:
             self.cell_count[c] = 0
             self.cell_fill[c] = 0
         for i in range(ntot):
-            c2 = self.cell_of(st.x[i])
-            c = c2[1] * self.ncx + c2[0]
+            c = self._flat(self.cell_of(st.x[i]))
             self.pcell[i] = c
             ti.atomic_add(self.cell_count[c], 1)
         ti.loop_config(serialize=True)
-        for c in range(self.ncx * self.ncy + 1):
+        for c in range(self.ncell + 1):
             if c == 0:
                 self.cell_start[0] = 0
             else:
@@ -121,10 +142,15 @@ class NeighbourGrid:
             cnt = 0
             lo = ti.max(ci[0] - CELLS_PER_REACH, 0)
             hi = ti.min(ci[0] + CELLS_PER_REACH, self.ncx - 1)
-            for dy in ti.static(range(-CELLS_PER_REACH, CELLS_PER_REACH + 1)):
-                cy = ci[1] + dy
-                if 0 <= cy < self.ncy:
-                    row = cy * self.ncx
+            for off in ti.static(_ROWS[self.dim]):
+                cr = ci
+                inside = True
+                for a in ti.static(range(1, self.dim)):
+                    cr[a] = ci[a] + off[a - 1]
+                    inside = inside and (0 <= cr[a] < self.nc[a])
+                if inside:
+                    cr[0] = 0
+                    row = self._flat(cr)
                     # the cells lo..hi of this row are consecutive in cell_list
                     for k in range(self.cell_start[row + lo], self.cell_start[row + hi + 1]):
                         j = self.cell_list[k]

@@ -17,26 +17,25 @@ Here grad_i W_ij = F(r_ij) x_ij with x_ij = x_i - x_j and F = (dW/dr)/r (kernel.
 import taichi as ti
 
 from .kernel import kernel_f, kernel_w
-from .twins import DIM, LAP_NORM_D_MIN, MOMENT_DET_MIN
+from .twins import LAP_NORM_D_MIN, MOMENT_DET_MIN
 
-# the spatial dimension is a compile-time constant (twins.DIM): vectors and matrices below
-# are DIM-sized; the vorticity (a scalar only in 2-D) is the one 2-D-only operator here
-vec = ti.types.vector(DIM, ti.f64)
-mat = ti.types.matrix(DIM, DIM, ti.f64)
+# The spatial dimension is the particle state's, st.dim (2 or 3), a compile-time constant
+# of every kernel: vectors and matrices below have st.dim components; the vorticity (a
+# scalar only in 2-D) is the one 2-D-only operator here.
 
 
 @ti.kernel
 def number_density(st: ti.template(), h: ti.f64):
-    """psi_i = W(0) + sum_j W_ij over fluid and ghost neighbours, eq. (3) (1/m^2), and in
+    """psi_i = W(0) + sum_j W_ij over fluid and ghost neighbours, eq. (3) (1/m^d), and in
     the same pass the smoothed colour of eq. (12), C~_i = (W(0) C_i + sum_j W_ij C_j) /
     psi_i (its denominator is psi_i): one loop over the neighbours instead of two."""
     for i in range(st.n_fluid):
-        w0 = kernel_w(0.0, h)
+        w0 = kernel_w(0.0, h, st.dim)
         s = w0
         num = w0 * st.colour[i]
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
-            w = kernel_w((st.x[i] - st.x[j]).norm(), h)
+            w = kernel_w((st.x[i] - st.x[j]).norm(), h, st.dim)
             s += w
             num += w * st.colour[j]
         st.psi[i] = s
@@ -44,35 +43,35 @@ def number_density(st: ti.template(), h: ti.f64):
 
 
 @ti.func
-def _finish_correction(st: ti.template(), i: ti.i32, m: mat, d_i: ti.f64) -> mat:
+def _finish_correction(st: ti.template(), i: ti.i32, m, d_i: ti.f64):
     """Store (and return) the correction of eq. (5) and d/D_i from the moment sums of
     particle i: m = sum_j (x_j - x_i) (x) grad W_ij / psi_j, d_i = -sum_j F_ij r_ij^2 /
     psi_j.  Near singular (|det m| <= twins.MOMENT_DET_MIN, a particle with too few
     neighbours, e.g. flung into a gap) the uncorrected gradient is used; D_i is floored
     at twins.LAP_NORM_D_MIN."""
-    corr = ti.Matrix.identity(ti.f64, DIM)
+    corr = ti.Matrix.identity(ti.f64, st.dim)
     if ti.abs(m.determinant()) > MOMENT_DET_MIN:
         corr = m.transpose().inverse()
     st.corr[i] = corr
-    st.lap_norm[i] = DIM / ti.max(d_i, LAP_NORM_D_MIN)
+    st.lap_norm[i] = st.dim / ti.max(d_i, LAP_NORM_D_MIN)
     return corr
 
 
 @ti.func
 def _correct(st: ti.template(), i: ti.i32, h: ti.f64, field: ti.template(),
-             with_gradient: ti.template()) -> vec:
+             with_gradient: ti.template()):
     """The moment sums of particle i in one pass over its neighbours, stored as its
     correction (:func:`_finish_correction`); with ``with_gradient`` also the corrective
     gradient of ``field`` (eq. (5), as :func:`gradient`), returned (else zero): the
     gradient's sum does not need the correction, only its last step does."""
-    m = ti.Matrix.zero(ti.f64, DIM, DIM)
+    m = ti.Matrix.zero(ti.f64, st.dim, st.dim)
     d_i = 0.0
-    g = ti.Vector.zero(ti.f64, DIM)
+    g = ti.Vector.zero(ti.f64, st.dim)
     for k in range(st.n_nbr[i]):
         j = st.nbr[i, k]
         xij = st.x[i] - st.x[j]
         r = xij.norm()
-        f = kernel_f(r, h) / st.psi[j]
+        f = kernel_f(r, h, st.dim) / st.psi[j]
         m += (-xij).outer_product(f * xij)
         d_i -= f * r * r
         if ti.static(with_gradient):
@@ -98,22 +97,22 @@ def correction_and_gradient(st: ti.template(), h: ti.f64, field: ti.template(),
 
 
 @ti.func
-def grad_w(st: ti.template(), i: ti.i32, j: ti.i32, h: ti.f64) -> vec:
+def grad_w(st: ti.template(), i: ti.i32, j: ti.i32, h: ti.f64):
     """grad_i W_ij (1/m^3)."""
     xij = st.x[i] - st.x[j]
-    return kernel_f(xij.norm(), h) * xij
+    return kernel_f(xij.norm(), h, st.dim) * xij
 
 
 @ti.func
 def pair_f(st: ti.template(), i: ti.i32, j: ti.i32, h: ti.f64) -> ti.f64:
     """F_ij = x_ij . grad_i W_ij / r_ij^2 = (dW/dr)/r (1/m^4)."""
-    return kernel_f((st.x[i] - st.x[j]).norm(), h)
+    return kernel_f((st.x[i] - st.x[j]).norm(), h, st.dim)
 
 
 @ti.func
-def gradient(st: ti.template(), f: ti.template(), i: ti.i32, h: ti.f64) -> vec:
+def gradient(st: ti.template(), f: ti.template(), i: ti.i32, h: ti.f64):
     """Corrective gradient of the scalar field f at fluid particle i, eq. (5)."""
-    g = ti.Vector.zero(ti.f64, DIM)
+    g = ti.Vector.zero(ti.f64, st.dim)
     for k in range(st.n_nbr[i]):
         j = st.nbr[i, k]
         g += (f[j] - f[i]) / st.psi[j] * grad_w(st, i, j, h)
@@ -131,10 +130,10 @@ def divergence(st: ti.template(), v: ti.template(), i: ti.i32, h: ti.f64) -> ti.
 
 
 @ti.func
-def velocity_gradient(st: ti.template(), i: ti.i32, h: ti.f64) -> mat:
+def velocity_gradient(st: ti.template(), i: ti.i32, h: ti.f64):
     """Corrective gradient of st.v at fluid particle i, eq. (5): G[a, b] = dv_a/dx_b
     (1/s).  Wall ghosts must hold the velocity the caller wants mirrored."""
-    g = ti.Matrix.zero(ti.f64, DIM, DIM)
+    g = ti.Matrix.zero(ti.f64, st.dim, st.dim)
     for k in range(st.n_nbr[i]):
         j = st.nbr[i, k]
         g += (st.v[j] - st.v[i]).outer_product(grad_w(st, i, j, h)) / st.psi[j]
@@ -174,6 +173,7 @@ def laplacian_scalar_field(st: ti.template(), f: ti.template(), out: ti.template
 def vorticity_field(st: ti.template(), out: ti.template(), h: ti.f64):
     """omega = dv_y/dx - dv_x/dy (1/s) by the corrective gradient, with no-slip ghosts
     (the caller fills them: boundary.fill_ghost_velocity_noslip).  2-D only."""
+    ti.static_assert(st.dim == 2, "the vorticity is a scalar only in 2-D")
     for i in range(st.n_fluid):
         g = velocity_gradient(st, i, h)
         out[i] = g[1, 0] - g[0, 1]

@@ -16,22 +16,15 @@ import numpy as np
 import taichi as ti
 
 from ..config import auto_neighbour_slots as neighbour_capacity  # noqa: F401 (one home)
-from .kernel import SUPPORT
-from .twins import DIM
+from ..config.bounds import ghost_capacity  # noqa: F401 (one home: the memory estimate's)
 
 
-def ghost_capacity(nx: int, ny: int, h_over_dx: float) -> int:
-    """Upper bound on the number of ghosts: bands of width 3h along the four walls,
-    plus the four corner blocks, plus periodic images of the bottom/top ghosts."""
-    band = int(math.ceil(SUPPORT * h_over_dx)) + 2
-    return 2 * band * (nx + ny) + 8 * band * band + 2 * band * band
-
-
-def _shape(n_fluid: int, nx: int, ny: int, h_over_dx: float, nbr_capacity: int = 0):
-    """(n_fluid, ghost capacity, neighbour capacity): what sizes a state's fields, and
-    every number about it that a kernel compiles in as a constant."""
-    return (int(n_fluid), ghost_capacity(nx, ny, h_over_dx),
-            int(nbr_capacity) or neighbour_capacity(h_over_dx))
+def _shape(n_fluid: int, counts, h_over_dx: float, nbr_capacity: int = 0):
+    """(dimension, n_fluid, ghost capacity, neighbour capacity): what sizes a state's
+    fields, and every number about it that a kernel compiles in as a constant."""
+    dim = len(counts)
+    return (dim, int(n_fluid), ghost_capacity(counts, h_over_dx),
+            int(nbr_capacity) or neighbour_capacity(h_over_dx, dim))
 
 
 class _IdlePool:
@@ -125,13 +118,17 @@ class ParticleState:
     lap_norm  d / D_i, the renormalisation of the second-derivative operators
     normal, curvature, grad_c   interface geometry for CSF, eqs. (12)-(14)
     src, refl, gdisp  ghost bookkeeping: source particle, reflected axes, mirror offset
+    box       the box's extent along each axis (m), the vertical last (set_box)
+
+    Vectors have ``dim`` components (2 or 3, the length of ``counts``: particles along
+    each axis), a compile-time constant of every kernel compiled for the state; the
+    vertical axis is the last, ``dim - 1``.
     """
 
-    def __new__(cls, n_fluid: int, nx: int, ny: int, h_over_dx: float,
-                nbr_capacity: int = 0):
+    def __new__(cls, n_fluid: int, counts, h_over_dx: float, nbr_capacity: int = 0):
         # an idle state of this very shape (closed by an earlier simulation) is taken
         # again, see _IdlePool; otherwise a new one is built by __init__
-        shape = _shape(n_fluid, nx, ny, h_over_dx, nbr_capacity)
+        shape = _shape(n_fluid, tuple(counts), h_over_dx, nbr_capacity)
         self = IDLE.take(shape)
         if self is None:
             self = super().__new__(cls)
@@ -139,12 +136,12 @@ class ParticleState:
         self._shape = shape
         return self
 
-    def __init__(self, n_fluid: int, nx: int, ny: int, h_over_dx: float,
-                 nbr_capacity: int = 0):
+    def __init__(self, n_fluid: int, counts, h_over_dx: float, nbr_capacity: int = 0):
         if self._tree is not None:  # from the pool: back to the state of new fields
             self._zero()
             return
-        self.n_fluid, self.ghost_cap, self.nbr_cap = self._shape
+        self.dim, self.n_fluid, self.ghost_cap, self.nbr_cap = self._shape
+        dim = self.dim
         self.cap = self.n_fluid + self.ghost_cap
         self._idle_grids = {}   # this state's closed neighbour grids (neighbours.py)
         n, cap = self.n_fluid, self.cap
@@ -153,9 +150,9 @@ class ParticleState:
         # ti.field(shape=...) would give: the same memory layout.
         fb = ti.FieldsBuilder()
         # kind: (a new unplaced field, bytes of one value)
-        make = {"vector": (lambda: ti.Vector.field(DIM, ti.f64), 8 * DIM),
-                "ivector": (lambda: ti.Vector.field(DIM, ti.i32), 4 * DIM),
-                "matrix": (lambda: ti.Matrix.field(DIM, DIM, ti.f64), 8 * DIM * DIM),
+        make = {"vector": (lambda: ti.Vector.field(dim, ti.f64), 8 * dim),
+                "ivector": (lambda: ti.Vector.field(dim, ti.i32), 4 * dim),
+                "matrix": (lambda: ti.Matrix.field(dim, dim, ti.f64), 8 * dim * dim),
                 "scalar": (lambda: ti.field(ti.f64), 8),
                 "int": (lambda: ti.field(ti.i32), 4)}
         self._fields = []
@@ -175,6 +172,7 @@ class ParticleState:
             for name in names.split():
                 setattr(self, name, placed(kind, (cap if over == "all" else n,)))
         self.n_ghost = placed("int", ())
+        self.box = placed("vector", ())
         # neighbour table of fluid particles (ghosts need none)
         self.nbr = placed("int", (n, self.nbr_cap))
         self.n_nbr = placed("int", (n,))
@@ -209,6 +207,12 @@ class ParticleState:
             tree.destroy()
 
     # ------------------------------------------------------------ host access
+    def set_box(self, lengths) -> None:
+        """The box's extent along each axis (m), the vertical last."""
+        if len(lengths) != self.dim:
+            raise ValueError(f"a {self.dim}-D state in a box of {len(lengths)} lengths")
+        self.box[None] = [float(a) for a in lengths]
+
     def load(self, x: np.ndarray, v: np.ndarray, colour: np.ndarray, rho: np.ndarray,
              mu: np.ndarray, p: np.ndarray | None = None) -> None:
         """Copy a fluid state from NumPy (arrays of length n_fluid) into the fields."""
@@ -219,8 +223,8 @@ class ParticleState:
             out[:n] = a
             return out
 
-        self.x.from_numpy(pad(x, (cap, DIM), np.float64))
-        self.v.from_numpy(pad(v, (cap, DIM), np.float64))
+        self.x.from_numpy(pad(x, (cap, self.dim), np.float64))
+        self.v.from_numpy(pad(v, (cap, self.dim), np.float64))
         self.colour.from_numpy(pad(colour, cap, np.int32))
         self.rho.from_numpy(pad(rho, cap, np.float64))
         self.mu.from_numpy(pad(mu, cap, np.float64))

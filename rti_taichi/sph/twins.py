@@ -11,7 +11,7 @@ NumPy twin equals its Taichi function.
 The kernel: the 2-D quintic spline of the seed paper, eq. (8),
 
     W(r, h) = alpha(h) * [ (3-s)_+^5 - 6 (2-s)_+^5 + 15 (1-s)_+^5 ],   s = r/h,
-    alpha(h) = 7 / (478 pi h^2)  (1/m^2),
+    alpha(h) = 7 / (478 pi h^2)  (1/m^2) in 2-D,  1 / (120 pi h^3)  (1/m^3) in 3-D,
 
 zero for s >= 3 (support radius :data:`SUPPORT` h).  ``F = (dW/dr)/r`` (1/m^4) is the
 form the operators use, ``grad_i W_ij = F(r_ij) (x_i - x_j)``.
@@ -32,7 +32,7 @@ Thresholds (each: value, the scale it is relative to, why it exists)
     (a particle with neighbours on too few sides, e.g. flung into a gap) and the
     uncorrected gradient is used.
 ``LAP_NORM_D_MIN = 0.05``  floor of D_i = -sum_j x_ij . grad_i W_ij / psi_j, whose
-    continuous value is the dimension :data:`DIM` = 2 (so the floor is 0.025 of it):
+    continuous value is the dimension d = 2 or 3 (so the floor is 0.025 or 0.017 of it):
     keeps d/D_i, the second-derivative renormalisation, bounded (<= 40) for a particle
     with almost no neighbours.
 """
@@ -43,11 +43,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# The spatial dimension, a compile-time constant of the Taichi operators (operators.py,
-# particles.py, boundary.py) and of the host-side operators here.  Only 2 is implemented
-# end to end: alpha below is the 2-D normalisation (in 3-D the same spline is normalised
-# by 1 / (120 pi h^3), checked by quadrature), and boundary.make_ghosts, wall_images,
-# the neighbour grid and the isph modules are written for 2-D.
+# The spatial dimension of the host-side operators below (wall_images, host_neighbours,
+# the corrective gradient twins), which serve the 2-D figures and interface extraction.
+# The Taichi layer takes its dimension from each particle state (ParticleState.dim, 2 or
+# 3), a compile-time constant of every kernel compiled for that state.
 DIM = 2
 
 # ----------------------------------------------------------------------- the kernel
@@ -63,9 +62,26 @@ SPLINE_DS_SLOPE0 = -120.0
 
 # The next three are plain arithmetic, so that they run both on NumPy arrays and, as
 # ``ti.func(...)`` in kernel.py, in Taichi (no annotations: Taichi would read them as types).
-def alpha(h):
-    """Normalisation of eq. (8) in 2-D, 1/m^2."""
+def alpha_2d(h):
+    """Normalisation of eq. (8) in 2-D, 1/m^2: 7 / (478 pi h^2)."""
     return 7.0 / (478.0 * math.pi * h * h)
+
+
+def alpha_3d(h):
+    """Normalisation of the same spline in 3-D, 1/m^3: 1 / (120 pi h^3), so that
+    4 pi alpha h^3 int_0^3 spline(s) s^2 ds = 1 (tests/test_sph3d.py checks it by
+    quadrature; the constant 3/(359 pi h^3) that also circulates for this kernel
+    integrates to 360/359, 0.28 % too much)."""
+    return 1.0 / (120.0 * math.pi * h * h * h)
+
+
+def alpha(h, dim: int = 2):
+    """Normalisation of eq. (8) in ``dim`` dimensions (1/m^dim)."""
+    if dim == 3:
+        return alpha_3d(h)
+    if dim == 2:
+        return alpha_2d(h)
+    raise ValueError(f"dimension {dim}: only 2 and 3")
 
 
 def spline(q3, q2, q1):
@@ -90,21 +106,21 @@ def positive_parts(s):
             np.clip(1.0 - s, 0, None))
 
 
-def w_numpy(r, h):
-    """W(r, h) (1/m^2): the twin of ``kernel.kernel_w``."""
-    return alpha(h) * spline(*positive_parts(np.asarray(r, dtype=float) / h))
+def w_numpy(r, h, dim: int = 2):
+    """W(r, h) (1/m^dim): the twin of ``kernel.kernel_w``."""
+    return alpha(h, dim) * spline(*positive_parts(np.asarray(r, dtype=float) / h))
 
 
-def dwdr_numpy(r, h):
-    """dW/dr (1/m^3)."""
-    return alpha(h) * spline_ds(*positive_parts(np.asarray(r, dtype=float) / h)) / h
+def dwdr_numpy(r, h, dim: int = 2):
+    """dW/dr (1/m^(dim+1))."""
+    return alpha(h, dim) * spline_ds(*positive_parts(np.asarray(r, dtype=float) / h)) / h
 
 
-def f_numpy(r, h):
-    """F = (dW/dr)/r (1/m^4), its limit -120 alpha/h^2 below R_COINCIDENT h: the twin of
-    ``kernel.kernel_f`` (the same operations in the same order)."""
+def f_numpy(r, h, dim: int = 2):
+    """F = (dW/dr)/r (1/m^(dim+2)), its limit -120 alpha/h^2 below R_COINCIDENT h: the
+    twin of ``kernel.kernel_f`` (the same operations in the same order)."""
     r = np.asarray(r, dtype=float)
-    a = alpha(h)
+    a = alpha(h, dim)
     far = r > R_COINCIDENT * h
     with np.errstate(invalid="ignore", divide="ignore"):
         f = a * spline_ds(*positive_parts(r / h)) / (h * np.where(far, r, 1.0))

@@ -54,7 +54,8 @@ The translation (every number in the input's header comment):
   from rest, and let the step reach the output interval: measured on the benchmark at
   level 6, the tips moved by up to 0.0097 H between that and this cap, and by at most
   0.0015 H when the cap is halved.
-* **What is not translated**: the SPH discretisation (``resolution.nx`` only picks the
+* **What is not translated**: a 3-D case (``case.dim: 3``: refused in one line; this
+  command writes gerris2D inputs), the SPH discretisation (``resolution.nx`` only picks the
   default level; ``solver.*`` keys except ``solver.dt_max``) and ``case.layout``: a
   layout says where SPH particles start, not what the fluid is -- Gerris initialises
   the exact volume fractions of the same interface or drop, which every layout

@@ -53,8 +53,18 @@ def _whole(ratio: float) -> int | None:
     return int(n) if n >= 1 and abs(ratio - n) <= 1e-9 * max(1.0, ratio) else None
 
 
+def refuse_3d(cfg: Config) -> None:
+    """ConfigError (one line) for a 3-D case: this command writes gerris2D inputs; a 3-D
+    translation (gerris3D, GfsBox cubes) is not written."""
+    if cfg.case.dim != 2:
+        raise ConfigError("case.dim", f"peer gerris writes 2-D inputs only (gerris2D); "
+                                      f"this case is {cfg.case.dim}-D")
+
+
 def box_layout(cfg: Config) -> Boxes:
-    """The boxes of the case's domain; ConfigError if unit squares cannot tile it."""
+    """The boxes of the case's domain; ConfigError if unit squares cannot tile it (or the
+    case is 3-D: every use of a case starts here or at check_expressible)."""
+    refuse_3d(cfg)
     W, H = cfg.case.width, cfg.case.height
     side = min(W, H)
     nx, ny = _whole(W / side), _whole(H / side)
@@ -82,8 +92,7 @@ def default_min_level(level: int) -> int:
 def check_expressible(cfg: Config, level: int, min_level: int) -> Boxes:
     """Refuse (ConfigError, one line) what this translation cannot express."""
     c = cfg.case
-    if getattr(c, "dimensions", 2) != 2:     # (a 3-D case: gerris3D, not this command)
-        raise ConfigError("case.dimensions", "peer gerris writes 2-D inputs only")
+    refuse_3d(cfg)
     if c.kind not in ("rti", "stratified", "droplet"):
         raise ConfigError("case.kind", f"no Gerris translation for kind {c.kind}")
     lo, hi = LEVEL_RANGE

@@ -1,0 +1,1 @@
+../rti_taichi/config/cases/rti3d_benchmark.yaml
