@@ -146,7 +146,7 @@ def test_droplet_3d_is_a_sphere_about_the_centre(nx, radius):
     R +- sqrt(3)/2 dx in cells.  Column by column the count is exact: the particles whose
     z lies in the chord."""
     cfg = load_config(overrides=["case.kind=droplet", "case.dim=3", f"resolution.nx={nx}",
-                                 f"case.drop_radius={radius}"])
+                                 f"case.drop_radius={radius}", "case.layout=lattice"])
     d = cfg.derived()
     assert d.lengths == (1.0, 1.0, 1.0)
     pos, vel, colour, rho, mu, p = initial_state(cfg)
@@ -260,3 +260,28 @@ def test_theory_rates_2d_is_unchanged():
         c.width, d.gravity, d.rho_light, c.density_ratio, d.mu_heavy, d.mu_light, d.sigma,
         c.interface.mode)
     assert theory_rates(cfg)["viscous"] == pytest.approx(1.1446251740, rel=1e-8)
+
+
+@pytest.mark.parametrize("nx", [20, 30, 36])
+def test_the_3d_drop_on_shells(nx):
+    """``shells``, the 3-D drop's layout (auto): shells a spacing apart at R -+ (j + 1/2)
+    dx, so the edge lies half-way between the last heavy and the first light shell for
+    any R/dx (7.5 at 30 across, 9 at 36); round(4 pi r^2 / dx^2) points a shell, so the
+    heavy count is the ball's volume in cells to the shells' rounding (within 2 %); the
+    points evenly spread (nearest neighbours within a factor 2 of one another), and the
+    lattice beyond."""
+    from scipy.spatial import cKDTree
+
+    cfg = load_config(overrides=["case.kind=droplet", "case.dim=3", f"resolution.nx={nx}"])
+    d = cfg.derived()
+    assert d.layout == "shells"
+    pos, vel, colour, rho, mu, p = initial_state(cfg)
+    r = np.linalg.norm(pos - 0.5, axis=1) / d.dx
+    radius = cfg.case.drop_radius / d.dx
+    assert r[colour == 1].max() == pytest.approx(radius - 0.5, abs=1e-9)
+    assert r[colour == 0].min() == pytest.approx(radius + 0.5, abs=1e-9)
+    assert abs(colour.sum() / (4 / 3 * math.pi * radius ** 3) - 1) < 0.02
+    assert (pos > 0).all() and (pos < 1).all()
+    nearest = cKDTree(pos).query(pos, k=2)[0][:, 1] / d.dx
+    shell = r < radius + 8
+    assert nearest[shell].min() > 0.4 and nearest[shell].max() < 2.5 * nearest[shell].min()

@@ -57,7 +57,9 @@ def test_auto_is_the_default_and_resolves_to_the_validated_layout():
         assert "layout: auto" in cfg.to_yaml()
     for kind, layouts in LAYOUTS_OF_KIND.items():   # an explicit layout is kept
         for layout in layouts:
-            cfg = load_config(overrides=[f"case.kind={kind}", f"case.layout={layout}"])
+            dim = 3 if layout == "shells" else 2     # (the 3-D drop's; rings is 2-D's)
+            cfg = load_config(overrides=[f"case.kind={kind}", f"case.layout={layout}",
+                                         f"case.dim={dim}"])
             assert cfg.derived().layout == layout
 
 

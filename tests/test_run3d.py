@@ -126,3 +126,26 @@ def test_3d_config_sizes_the_state():
     sim = make_sim("case.dim=3", *TINY)
     assert sim.st.dim == 3 and sim.st.x.n == 3 and sim.st.corr.n == 3
     np.testing.assert_allclose(sim.mass, sim.rho * d.dx ** 3, rtol=1e-15)
+
+
+def test_3d_density_ratio_100_with_tension_runs():
+    """Density ratio 100 with surface tension (Bo 100, the 2-D ratio-100 case's set-up)
+    in 3-D: 15 steps at 8 across without a watchdog stop and with finite fields."""
+    sim = make_sim("case.dim=3", *TINY, "case.interface.shape=product",
+                   "case.interface.amplitude=0.2", "case.density_ratio=100",
+                   "case.reynolds=300", "case.bond=100")
+    for _ in range(15):
+        info = sim.step(1e9)
+        assert info.ppe_converged
+    a = sim.fluid_arrays()
+    assert all(np.isfinite(a[k]).all() for k in ("x", "y", "z", "vx", "vy", "vz", "p"))
+
+
+def test_rerender_says_it_is_2d_only(tmp_path):
+    out = tmp_path / "run"
+    assert rti("run", "--no-render", "--quiet", "-o", str(out), "--set", "case.dim=3",
+               "--set", "resolution.nx=8", "--set", "time.t_end=0.1").returncode == 0
+    res = rti("render", str(out))
+    assert res.returncode != 0
+    assert "3-D run" in res.stderr and "2-D only" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr

@@ -30,6 +30,9 @@ def dry_run_report(cfg: Config) -> str:
         landing += f"; {k} viscous sub-steps"
     est = resource_estimate(cfg)
     fh, fw = est["frame_shape"]
+    if d.dim == 3:   # (the config layer knows the 2-D layout only; the 3-D one is here)
+        from ..render.frame3d import frame_shape
+        fh, fw = frame_shape(d.lengths, cfg.output.frame_height)
     # a particle's volume is dx^dim: its mass per unit length in 2-D, a mass in 3-D
     volume, mass_unit = d.dx ** d.dim, ("kg/m" if d.dim == 2 else "kg")
     lines = [
@@ -37,7 +40,7 @@ def dry_run_report(cfg: Config) -> str:
         f"dx = {d.dx:.5g} m, h = {d.h:.5g} m",
         f"layout         {d.layout}" + ("" if cfg.case.layout != "auto" else
                                         " (auto: the layout this kind was validated on)"
-                                        if d.dim == 2 else " (auto: every 3-D case's)"),
+                                        if d.dim == 2 else " (auto: the 3-D layout of this kind)"),
         f"densities      rho_light = {d.rho_light:g}, rho_heavy = {d.rho_heavy:g} kg/m^3",
         f"masses         light {d.rho_light * volume:.5g}, heavy {d.rho_heavy * volume:.5g} "
         f"{mass_unit}",

@@ -214,6 +214,14 @@ def field_values(data, field: str, cfg, recorded_field: str | None = None) -> np
                        f"were stored only have the run's own field, {recorded_field})")
 
 
+def _two_d_only(cfg) -> None:
+    """A 3-D run renders its frames, its video and its interface surfaces while it runs;
+    re-rendering from the saved states is the 2-D renderer's (RunDataError)."""
+    if cfg.case.dim == 3:
+        raise RunDataError("a 3-D run: its frames and video.mp4 are written during the "
+                           "run; rti-taichi render and figure stages are 2-D only")
+
+
 def make_renderer(cfg, field: str, image_height: int, value_range=None,
                   per_frame: bool = False):
     """A :class:`~rti_taichi.render.renderer.Renderer` for this run's box and case.
@@ -222,6 +230,7 @@ def make_renderer(cfg, field: str, image_height: int, value_range=None,
     the renderer's default (pressure: the hydrostatic range rho_heavy g H_box)."""
     from ..render.renderer import Renderer
 
+    _two_d_only(cfg)
     meta = run_meta(cfg)
     if per_frame:
         # without rho_heavy and gravity the renderer picks each frame's own range
@@ -270,6 +279,7 @@ def rerender_run(run_dir, field: str | None = None, image_height: int | None = N
 
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
+    _two_d_only(cfg)
     recorded = cfg.output.right_field
     field = field or recorded
     if field not in FIELDS:

@@ -78,30 +78,34 @@ GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
 def shell_layout(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     """The 3-D droplet on concentric spherical shells, the 3-D analogue of
-    :func:`ring_layout`: shell k at radius (k + 1/2) dx about the box centre holds
-    round(4 pi r^2 / dx^2) points on a Fibonacci sphere (so each point has the lattice's
-    volume dx^3), each shell turned by a different angle so that no two line up; eight
-    shells beyond the drop's edge (which lies half-way between two shells), the cubic
-    lattice beyond.  The interface is then a true sphere instead of the lattice's
-    staircase."""
+    :func:`ring_layout`: shells a spacing dx apart placed about the drop's edge R, at
+    R -+ (j + 1/2) dx, so that the edge lies half-way between the last heavy and the first
+    light shell whatever R/dx is (for R/dx = 7.5, as at 30 across, shells at (k + 1/2) dx
+    would put one on the edge and make the drop 21 % too big); the last heavy radius below
+    dx/4 is the centre, one point.  Shell r holds round(4 pi r^2 / dx^2) points on a
+    Fibonacci sphere (so each has the lattice's volume dx^3), each shell turned by its
+    own angle so that no two line up; eight light shells beyond the edge (never closer
+    than a spacing to a wall), the cubic lattice beyond.  The interface is then a true
+    sphere instead of the lattice's staircase."""
     c, d = cfg.case, cfg.derived()
     if d.dim != 3:
         raise ValueError("the shells layout is 3-D only")
     dx, radius = d.dx, c.drop_radius * c.width
     centre = 0.5 * np.asarray(d.lengths)
-    n_in = int(round(radius / dx))
-    n_shells = max(n_in + 1, min(n_in + 8, int((centre.min() - dx) / dx)))
+    n_in = int(math.floor(radius / dx - 0.25)) + 1          # heavy shells, the centre one's
+    inner = [max(radius - (j + 0.5) * dx, 0.0) for j in range(n_in)]
+    n_out = max(1, min(8, int((centre.min() - dx - radius) / dx + 0.5)))
+    outer = [radius + (j + 0.5) * dx for j in range(n_out)]
     pts, col = [], []
-    for k in range(n_shells):   # (a few shells, once at start-up)
-        r = (k + 0.5) * dx
-        m = max(1, int(round(4.0 * math.pi * r * r / (dx * dx))))
+    for k, (r, heavy) in enumerate([(r, 1) for r in inner] + [(r, 0) for r in outer]):
+        m = 1 if r < 0.25 * dx else int(round(4.0 * math.pi * r * r / (dx * dx)))
         u = 1.0 - (2.0 * np.arange(m) + 1.0) / m          # cos(polar angle), equal areas
         phi = GOLDEN_ANGLE * np.arange(m) + k              # the shell's own turn: k rad
         s = np.sqrt(1.0 - u * u)
         pts.append(centre + r * np.stack([s * np.cos(phi), s * np.sin(phi), u], axis=1))
-        col.append(np.full(m, 1 if k < n_in else 0, dtype=np.int32))
+        col.append(np.full(m, heavy, dtype=np.int32))
     grid = lattice(d.lengths, d.counts)
-    keep = np.linalg.norm(grid - centre, axis=1) > n_shells * dx
+    keep = np.linalg.norm(grid - centre, axis=1) > outer[-1] + 0.5 * dx
     pts.append(grid[keep])
     col.append(np.zeros(int(keep.sum()), dtype=np.int32))
     return np.concatenate(pts), np.concatenate(col)

@@ -103,6 +103,24 @@ class CaptionsMixin:
     ``box_origin``, ``box_shape``, ``font_px``, ``_panel_x``, ``_panel_w``, the fonts, ``lut``,
     ``n_levels``, ``meta``, ``right_field``, ``line_px``, ``width``, ``_scale_x``)."""
 
+    def _set_style(self, right_field: str, meta, n_levels: int, draw_isolines: bool,
+                   draw_interface: bool, disc_aa: float) -> None:
+        """What both renderers take alike: the field shown, the case's numbers for the
+        caption, the colour bands, the iso-lines, the interface line, the discs' edge."""
+        self.right_field = right_field
+        self.meta = dict(meta or {})
+        self.n_levels = int(n_levels)
+        self.draw_isolines = bool(draw_isolines)
+        self.draw_interface = bool(draw_interface)
+        self.disc_aa = float(disc_aa)
+
+    def _load_fonts(self) -> None:
+        """The caption's fonts at the layout's ``font_px``: text, t* (1.35x), small."""
+        fs = self.font_px
+        self._font, self._unicode = load_font(fs)
+        self._font_big, _ = load_font(int(round(fs * 1.35)))
+        self._font_small, _ = load_font(max(9, int(round(fs * 0.85))))
+
     # ---------------------------------------------------------------- labels
     def _label(self, key: str) -> str:
         uni, asc = FIELD_LABELS[key]

@@ -77,6 +77,17 @@ def value_range_for(field: str, meta: Mapping | None, height: float):
     return None
 
 
+def chosen_range(value_range, field: str, meta: Mapping | None, height: float):
+    """A renderer's colour range: ``value_range`` (lo, hi) as given (ValueError unless
+    hi > lo), or when it is None the field's default, :func:`value_range_for`."""
+    if value_range is None:
+        return value_range_for(field, meta, height)
+    lo, hi = float(value_range[0]), float(value_range[1])
+    if not hi > lo:
+        raise ValueError("value_range must have hi > lo")
+    return (lo, hi)
+
+
 def frame_range(values: np.ndarray, field: str) -> tuple[float, float]:
     """A frame's own colour range: vorticity symmetric +-max|w|, speed [0, max], else
     [min, max] (non-finite values ignored; (0, 1) if none is left)."""

@@ -42,10 +42,10 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from . import raster
-from .captions import FIELD_LABELS, CaptionsMixin, load_font, tick_labels
-from .colours import (BACKGROUND, FRAME, MARGIN, TEXT, frame_range, palette,
-                      value_range_for, viridis_levels)
-from .renderer import EMPTY_FRACTION, _even
+from .captions import FIELD_LABELS, CaptionsMixin, tick_labels
+from .colours import (BACKGROUND, FRAME, MARGIN, TEXT, chosen_range, frame_range, palette,
+                      viridis_levels)
+from .renderer import EMPTY_FRACTION, _even, rasterise, sort_into_grid
 from .surface import Camera, SurfaceView
 from ..sph.twins import alpha
 
@@ -57,6 +57,29 @@ MIN_Z_SPAN_DX = 2.0        # the height colours span at least 2 dx: a flat inter
 MID_PLANE_RGB = (120.0, 200.0, 255.0)   # the slab's outline in the 3-D view (light blue)
 MID_PLANE_ALPHA = (0.45, 0.18)          # in front of / behind the surface
 HEIGHT_TEXT = (225, 225, 225)           # labels on the dark 3-D panel
+
+
+def _geometry(box, image_height: int) -> tuple:
+    """(image rows, image columns, font px, pad, caption height, slab height, slab
+    width, view width, side panel's x) of a frame of the box (W, D, H) (m), the 2-D
+    renderer's margins and fonts; the perspective panel is as tall as the slabs and as
+    wide as the projected box."""
+    width, height = box[0], box[2]
+    H = _even(max(int(image_height), 64))
+    fs = max(10, int(round(H / 40)))
+    pad = max(8, int(round(0.035 * H)))
+    top = int(round(fs * 1.9))
+    bh = H - top - pad
+    bw = _even(width * (bh / height))
+    vw = _even(bh * Camera.aspect(box))
+    panel_x = pad + 2 * (bw + pad) + vw + pad
+    return H, _even(panel_x + int(round(9.5 * fs)) + pad), fs, pad, top, bh, bw, vw, panel_x
+
+
+def frame_shape(box, image_height: int) -> tuple[int, int]:
+    """(rows, columns) of a 3-D frame of the box (W, D, H) (m), without a renderer (the
+    dry run's estimate)."""
+    return _geometry(box, image_height)[:2]
 
 
 def mid_plane(depth: float, dx: float) -> float:
@@ -103,23 +126,12 @@ class Renderer3D(CaptionsMixin):
         self.width, self.depth, self.height = float(width), float(depth), float(height)
         self.box = (self.width, self.depth, self.height)
         self.dx, self.h = float(dx), float(h)
-        self.right_field = right_field
-        self.meta = dict(meta or {})
-        self.n_levels = int(n_levels)
-        self.draw_isolines = bool(draw_isolines)
-        self.draw_interface = bool(draw_interface)
-        self.disc_aa = float(disc_aa)
+        self._set_style(right_field, meta, n_levels, draw_isolines, draw_interface, disc_aa)
         self.periodic = bool(periodic)
         self.surface_refine = int(surface_refine)
         self.z_range = None if z_range is None else (float(z_range[0]), float(z_range[1]))
         self.y_mid = mid_plane(self.depth, self.dx)
-        if value_range is not None:
-            lo, hi = float(value_range[0]), float(value_range[1])
-            if not hi > lo:
-                raise ValueError("value_range must have hi > lo")
-            self.value_range: tuple[float, float] | None = (lo, hi)
-        else:
-            self.value_range = value_range_for(right_field, self.meta, self.height)
+        self.value_range = chosen_range(value_range, right_field, self.meta, self.height)
         self.last_range: tuple[float, float] | None = None
         self.last_z_range: tuple[float, float] | None = None
         self.last_surface: tuple[np.ndarray, np.ndarray] | None = None
@@ -127,30 +139,19 @@ class Renderer3D(CaptionsMixin):
 
         self._layout(image_height)
         self._allocate()
-        fs = self.font_px
-        self._font, self._unicode = load_font(fs)
-        self._font_big, _ = load_font(int(round(fs * 1.35)))
-        self._font_small, _ = load_font(max(9, int(round(fs * 0.85))))
+        self._load_fonts()
         self._canvas = np.empty(self.image_shape, np.uint8)
         self._base = self._make_base()
 
     # ---------------------------------------------------------------- layout
     def _layout(self, image_height: int) -> None:
         """Image and panel geometry (the 2-D renderer's margins and fonts)."""
-        H = _even(max(int(image_height), 64))
-        self.font_px = fs = max(10, int(round(H / 40)))
-        pad = max(8, int(round(0.035 * H)))
-        top = int(round(fs * 1.9))
-        bh = H - top - pad
+        H, Wimg, fs, pad, top, bh, bw, vw, panel_x = _geometry(self.box, image_height)
+        self.font_px = fs
         scale = bh / self.height
-        bw = _even(self.width * scale)
-        # the perspective panel: as tall as the slabs, as wide as the projected box
-        vw = _even(bh * Camera.aspect(self.box))
         self._bar_h = int(round(2.4 * fs))       # height-colour bar strip under the view
-        panel_w = int(round(9.5 * fs))
         cols = [pad, pad + bw + pad, pad + 2 * (bw + pad)]
-        self._panel_x = cols[2] + vw + pad
-        Wimg = _even(self._panel_x + panel_w + pad)
+        self._panel_x = panel_x
         self.image_shape = (H, Wimg, 3)
         self.box_origin = (top, cols[0])          # the phases panel (captions' reference)
         self.box_shape = (bh, bw)
@@ -333,32 +334,11 @@ class Renderer3D(CaptionsMixin):
         else:
             lo, hi = frame_range(vs, self.right_field)
         self.last_range = (lo, hi)
-        bad = ~np.isfinite(vs)
-        if bad.any():
-            vs = np.where(bad, lo, vs)                  # NaN values -> lowest band
-        n = xs.size
-        if n == 0:
-            xs = zs = vs = np.zeros(1)
-            ps = np.zeros(1, np.int32)
-        if self._slot.size < max(n, 1):
-            self._slot = np.zeros(max(n, 1), np.int32)
-            self._sorted = np.zeros((4, max(n, 1)), np.float64)
-        sx, sz, sp, sv = self._sorted
-        raster.build_grid(xs, zs, ps, vs, n, self._cw, self._ch, self._ncx, self._ncy,
-                          self._count, self._start, self._slot, sx, sz, sp, sv)
-        bh, bw = self.box_shape
+        grid = sort_into_grid(self, xs, zs, ps, vs, lo)
         # render_box splits at width / 2: 2W -> all discs, 0 -> all field
         for split_width, img in ((2.0 * self.width, self._img_phase),
                                  (0.0, self._img_field)):
-            raster.render_box(sx, sz, sp, sv, self._start, self._count,
-                              self._cw, self._ch, self._ncx, self._ncy,
-                              bh, bw, self._scale_x, self.scale, split_width, self.height,
-                              0.5 * self.dx, self.disc_aa, self.h, self._wmin,
-                              lo, hi, self.n_levels, self.line_px, 1.5 * self.line_px,
-                              int(self.draw_isolines), int(self.draw_interface),
-                              self.lut, self._pal, self._wtab,
-                              self.field, self.phase_field, self._wbuf, self._dbuf,
-                              self.mask, img)
+            rasterise(self, grid, lo, hi, split_width, img)
 
 
 # --------------------------------------------------------------------------------------

@@ -45,8 +45,8 @@ import numpy as np
 
 from . import raster
 from .captions import FIELD_LABELS as _FIELD_LABELS
-from .captions import CaptionsMixin, load_font
-from .colours import (BACKGROUND, PHASE_COLOURS, VIRIDIS_33, frame_range,  # noqa: F401
+from .captions import CaptionsMixin
+from .colours import (BACKGROUND, chosen_range, PHASE_COLOURS, VIRIDIS_33, frame_range,  # noqa: F401
                       hydrostatic_range, palette, value_range_for, viridis_levels)
 from ..sph.twins import alpha
 
@@ -113,21 +113,9 @@ class Renderer(CaptionsMixin):
         self.height = float(height)
         self.dx = float(dx)
         self.h = float(h)
-        self.right_field = right_field
-        self.meta = dict(meta or {})
-        self.n_levels = int(n_levels)
-        self.draw_isolines = bool(draw_isolines)
-        self.draw_interface = bool(draw_interface)
-        self.disc_aa = float(disc_aa)
+        self._set_style(right_field, meta, n_levels, draw_isolines, draw_interface, disc_aa)
 
-        m = self.meta
-        if value_range is not None:
-            lo, hi = float(value_range[0]), float(value_range[1])
-            if not hi > lo:
-                raise ValueError("value_range must have hi > lo")
-            self.value_range: tuple[float, float] | None = (lo, hi)
-        else:
-            self.value_range = value_range_for(right_field, m, self.height)
+        self.value_range = chosen_range(value_range, right_field, self.meta, self.height)
         self.last_range: tuple[float, float] | None = None
 
         self._layout(image_height)
@@ -141,10 +129,7 @@ class Renderer(CaptionsMixin):
         self._allocate()
 
         # ---- fonts and the static part of the canvas ----------------------------------
-        fs = self.font_px
-        self._font, self._unicode = load_font(fs)
-        self._font_big, _ = load_font(int(round(fs * 1.35)))
-        self._font_small, _ = load_font(max(9, int(round(fs * 0.85))))
+        self._load_fonts()
         self._canvas = np.empty(self.image_shape, np.uint8)
         self._base = self._make_base()
 
@@ -268,29 +253,44 @@ class Renderer(CaptionsMixin):
             n = x.size
         lo, hi = self._frame_range(values)
         self.last_range = (lo, hi)
-        bad = ~np.isfinite(values)
-        if bad.any():
-            values = np.where(bad, lo, values)              # NaN values -> lowest band
-        if n == 0:                                          # kernels want non-empty arrays
-            x = y = values = np.zeros(1)
-            phase = np.zeros(1, np.int32)
-        if self._slot.size < max(n, 1):
-            self._slot = np.zeros(max(n, 1), np.int32)
-            self._sorted = np.zeros((4, max(n, 1)), np.float64)
-        xs, ys, ps, vs = self._sorted
-        raster.build_grid(x, y, phase, values, n, self._cw, self._ch, self._ncx, self._ncy,
-                          self._count, self._start, self._slot, xs, ys, ps, vs)
-        bh, bw = self.box_shape
-        raster.render_box(xs, ys, ps, vs, self._start, self._count,
-                          self._cw, self._ch, self._ncx, self._ncy,
-                          bh, bw, self._scale_x, self.scale, self.width, self.height,
-                          0.5 * self.dx, self.disc_aa, self.h, self._wmin,
-                          lo, hi, self.n_levels, self.line_px, 1.5 * self.line_px,
-                          int(self.draw_isolines), int(self.draw_interface),
-                          self.lut, self._pal, self._wtab,
-                          self.field, self.phase_field, self._wbuf, self._dbuf, self.mask,
-                          self._img)
+        rasterise(self, sort_into_grid(self, x, y, phase, values, lo), lo, hi, self.width,
+                  self._img)
         return self._img
+
+
+def sort_into_grid(r, x, y, phase, values, lo: float):
+    """The particles (x, y: the plane's coordinates, m) sorted into renderer ``r``'s
+    bucket grid (raster.build_grid), non-finite values shown as ``lo``; returns the
+    sorted arrays (xs, ys, ps, vs).  The 2-D and the 3-D renderer share it (the same
+    buffers: _slot, _sorted, _count, _start and the grid's geometry)."""
+    n = x.size
+    bad = ~np.isfinite(values)
+    if bad.any():
+        values = np.where(bad, lo, values)              # NaN values -> lowest band
+    if n == 0:                                          # kernels want non-empty arrays
+        x = y = values = np.zeros(1)
+        phase = np.zeros(1, np.int32)
+    if r._slot.size < max(n, 1):
+        r._slot = np.zeros(max(n, 1), np.int32)
+        r._sorted = np.zeros((4, max(n, 1)), np.float64)
+    xs, ys, ps, vs = r._sorted
+    raster.build_grid(x, y, phase, values, n, r._cw, r._ch, r._ncx, r._ncy,
+                      r._count, r._start, r._slot, xs, ys, ps, vs)
+    return xs, ys, ps, vs
+
+
+def rasterise(r, grid, lo: float, hi: float, split_width: float, img: np.ndarray) -> None:
+    """raster.render_box of the sorted particles ``grid`` with renderer ``r``'s layout
+    into ``img``: discs left of ``split_width`` (m), the field right of it."""
+    xs, ys, ps, vs = grid
+    bh, bw = r.box_shape
+    raster.render_box(xs, ys, ps, vs, r._start, r._count, r._cw, r._ch, r._ncx, r._ncy,
+                      bh, bw, r._scale_x, r.scale, split_width, r.height,
+                      0.5 * r.dx, r.disc_aa, r.h, r._wmin,
+                      lo, hi, r.n_levels, r.line_px, 1.5 * r.line_px,
+                      int(r.draw_isolines), int(r.draw_interface),
+                      r.lut, r._pal, r._wtab,
+                      r.field, r.phase_field, r._wbuf, r._dbuf, r.mask, img)
 
 
 # --------------------------------------------------------------------------------------
