@@ -63,14 +63,12 @@ def run_case(nx: int, t_end: float, render: bool, extra: list[str],
         if res.returncode != 0:
             raise SystemExit(f"run nx={nx} failed ({res.returncode}):\n{res.stderr[-2000:]}")
         summary = json.loads((out / "summary.json").read_text())
-        out_config = out / "config.yaml"
-        out_config = _read_config(out_config)
         tips = spike_tips(out / "diagnostics.csv")  # before the folder goes
     timers = summary["timers_s"]
     steps = summary["steps_this_session"]
     return {
         "nx": nx, "case": case or "default", "particles": summary["n_particles"],
-        "grid": "x".join(str(c) for c in _counts(out_config)), "steps": steps,
+        "grid": "x".join(str(c) for c in summary["grid"]), "steps": steps,
         "mean_dt_star": summary["mean_dt_star"], "dt_limits": summary["dt_limits"],
         "wall_loop_s": summary["wall_s"], "wall_process_s": round(wall_total, 2),
         "startup_s": summary["startup_s"],
@@ -85,16 +83,6 @@ def run_case(nx: int, t_end: float, render: bool, extra: list[str],
         "load_after": [round(v, 2) for v in load_after],
         "spike_tip_y": tips,
     }
-
-
-def _read_config(path: Path):
-    from rti_taichi.config import load_config
-    return load_config(path)
-
-
-def _counts(cfg) -> tuple:
-    """Particles along each axis, (nx, ny) or (nx, ny, nz)."""
-    return tuple(cfg.derived().counts)
 
 
 def startup_time() -> float:

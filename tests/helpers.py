@@ -10,6 +10,13 @@ def make_sim(*overrides, data=None):
     return Simulation(cfg)
 
 
+def run_until(sim, t_star: float) -> None:
+    """Step ``sim`` to t* = ``t_star``, landing on it."""
+    t_end = t_star * sim.d.time_unit
+    while sim.t < t_end - 1e-12:
+        sim.step(t_end)
+
+
 def all_positions(sim):
     """Positions of fluid particles and current ghosts, (n_fluid + n_ghost, dim)."""
     n = sim.st.n_fluid + sim.st.n_ghost[None]

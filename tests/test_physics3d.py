@@ -13,16 +13,14 @@ import numpy as np
 import pytest
 
 from rti_taichi.isph.diagnostics import laplace
-from tests.helpers import make_sim
+from tests.helpers import make_sim, run_until
 
 ENV = dict(os.environ, RTI_TAICHI_THREADS=os.environ.get("RTI_TAICHI_THREADS", "2"))
 
 
 def _rest_speed(dim: int, nx: int) -> float:
     sim = make_sim(f"case.dim={dim}", "case.kind=stratified", f"resolution.nx={nx}")
-    t_end = 2.0 * sim.d.time_unit
-    while sim.t < t_end - 1e-12:
-        sim.step(t_end)
+    run_until(sim, 2.0)
     return sim.max_speed / np.sqrt(sim.d.gravity * sim.width)
 
 
@@ -42,8 +40,7 @@ def _drop(ratio: float, t_end: float):
     sim = make_sim("case.dim=3", "case.kind=droplet", "resolution.nx=30",
                    f"case.density_ratio={ratio}")
     assert sim.d.layout == "shells"
-    while sim.t < t_end - 1e-12:
-        sim.step(t_end)
+    run_until(sim, t_end / sim.d.time_unit)     # (g = 0: t* is t in s)
     return laplace(sim.fluid_arrays(), sim.cfg.case.drop_radius * sim.width, sim.h,
                    sim.d.sigma)
 

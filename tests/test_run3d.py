@@ -5,22 +5,16 @@ Tiny boxes (8 x 8 x 16 particles) so that the fast suite stays fast; the physics
 at the issue's resolutions are in tests/test_physics3d.py (slow)."""
 import csv
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from rti_taichi.analysis.interface import read_interface_ply
 from rti_taichi.config import load_config
-from tests.helpers import make_sim
+from tests.helpers import make_sim, run_until
+from tests.test_run_cli import rti
 
 TINY = ("resolution.nx=8",)
-
-
-def rti(*args, cwd=None, timeout=900):
-    return subprocess.run([sys.executable, "-m", "rti_taichi", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout)
 
 
 def test_3d_benchmark_run_writes_video_surface_and_3d_snapshots(tmp_path):
@@ -51,8 +45,7 @@ def test_3d_benchmark_run_writes_video_surface_and_3d_snapshots(tmp_path):
     assert len(frames) == 4 and (out / "video.mp4").stat().st_size > 0
     data = np.load(out / "frames" / "framedata_00001.npz")
     assert {"z", "vz"} <= set(data.files)
-    vtp = (out / "vtk" / "snapshot_t0.2.vtp") if (out / "vtk").is_dir() else None
-    assert vtp is None or vtp.stat().st_size > 0
+    assert (out / "vtk" / "snapshot_t0.2.vtp").stat().st_size > 0
 
 
 def test_3d_resume_is_bit_identical(tmp_path):
@@ -111,9 +104,7 @@ def test_rest_in_3d_is_the_rest_in_2d_at_the_same_resolution():
     speeds = []
     for dim in (2, 3):
         sim = make_sim(f"case.dim={dim}", "case.kind=stratified", "resolution.nx=12")
-        t_end = 2.0 * sim.d.time_unit
-        while sim.t < t_end - 1e-12:
-            sim.step(t_end)
+        run_until(sim, 2.0)
         speeds.append(sim.max_speed)
     print(f"\nmax speed at t* = 2, 12 across: 2-D {speeds[0]:.3e}, 3-D {speeds[1]:.3e}")
     assert speeds[0] > 0 and abs(speeds[1] / speeds[0] - 1) < 0.05

@@ -17,7 +17,8 @@ Run folder layout (``renders/<name>/`` or ``output.dir``)::
     .rti-taichi-run.json, .rti-taichi-manifest.jsonl, .rti-taichi.lock
                        the marker (written first), the record of every file written
                        here, the lock (see runfolder.py)
-    summary.json       n_particles, steps, wall_s, particle_steps_per_s, t_star_end, status
+    summary.json       n_particles, grid (the lattice's counts per axis), steps, wall_s,
+                       particle_steps_per_s, t_star_end, status
 
 Status values: completed, stopped_at_wall (the spike reached 2 dx above the bottom wall:
 a clean, successful stop), interrupted (SIGINT/SIGTERM: exit 130/143, a checkpoint of
@@ -229,7 +230,7 @@ class Run:
         steps = sim.step_count - self.start_step
         summary = {
             "name": self.cfg.name, "status": status, "reason": reason,
-            "n_particles": sim.st.n_fluid, "steps": sim.step_count,
+            "n_particles": sim.st.n_fluid, "grid": list(sim.d.counts), "steps": sim.step_count,
             "steps_this_session": steps, "wall_s": round(wall, 3),
             "particle_steps_per_s": round(sim.st.n_fluid * steps / wall, 1) if wall > 0 else 0.0,
             "t_star_end": sim.t_star, "startup_s": round(self.startup_s, 3),

@@ -103,9 +103,9 @@ def laplace(arrays: dict, radius: float, h: float, sigma: float) -> dict:
     eq. (11) integrated across the interface): sigma / R (Pa) in 2-D, 2 sigma / R for a
     sphere in 3-D (both principal curvatures 1/R)."""
     heavy = arrays["phase"] == 1
-    axes = [arrays[a] for a in ("x", "y", "z") if a in arrays]
-    r2 = sum((a - a[heavy].mean()) ** 2 for a in axes)
-    r = np.sqrt(r2) if len(axes) == 3 else np.hypot(*(a - a[heavy].mean() for a in axes))
+    axes = [arrays[a] - arrays[a][heavy].mean() for a in ("x", "y", "z") if a in arrays]
+    # (hypot in 2-D, as before 3-D: the same rounding, the same summary.json)
+    r = np.hypot(*axes) if len(axes) == 2 else np.sqrt(sum(a * a for a in axes))
     reach = SUPPORT * h
     inside, outside = r < radius - reach, r > radius + reach
     jump = (float(arrays["p"][inside].mean() - arrays["p"][outside].mean())
