@@ -18,8 +18,8 @@ DROP = ["case.kind=droplet", "case.gravity=0", "case.height=1.0", "case.sigma=1.
         "case.viscosity_ratio=1.0"]
 MARGIN = 1.5      # bound / measured value
 
-# |mean kappa R - 1| on the rings, per radius (README: "mean within 0.3 % of 1/R")
-CURVATURE = {0.2: 0.0030, 0.25: 0.0021, 0.3: 0.0015}
+# |mean kappa R - 1| on the rings, per radius (README: "mean within 0.2 % of 1/R")
+CURVATURE = {0.2: 0.0019, 0.25: 0.0012, 0.3: 0.0008}
 # static drop after t = 1 s: |Delta p R / sigma - 1|, and the capillary number of the
 # spurious currents over t in [0.5, 1] (README: +0.4 %, +2.9 %; Ca <= 1.9e-4)
 LAPLACE = {1.0: (0.0039, 1.87e-4), 10.0: (0.0286, 1.25e-4)}
@@ -94,7 +94,7 @@ def test_static_drop_on_the_default_layout():
     expected = sim.d.sigma / (sim.cfg.case.drop_radius * sim.width)
     print(f"\ndefault layout: Delta p = {jump:.4f} (sigma/R = {expected:.4f}, "
           f"{100 * (jump / expected - 1):+.2f} %) at t = 0.2 s, spurious speed {peak:.2e} m/s")
-    assert abs(jump / expected - 1.0) < MARGIN * 0.0043   # 0.65 %, inside the issue's 1 %
+    assert abs(jump / expected - 1.0) < MARGIN * 0.0020   # 0.30 %, inside the issue's 1 %
 
 
 @pytest.mark.slow

@@ -226,7 +226,7 @@ class Simulation:
         surface_tension.flag_interface(st, h, self.cfg.solver.interface_threshold)
         boundary.fill_ghost_scalars(st)
         if self.d.sigma > 0:
-            surface_tension.curvature(st, h)
+            surface_tension.curvature(st, h, self.d.dx)
             surface_tension.smooth_curvature(st, h)
         self.timers.forces += time.perf_counter() - t0
 

@@ -13,7 +13,11 @@ A particle is an *interface particle* when |grad C~| h exceeds ``interface_thres
 rows on each side that carry most of the delta function, and drops the bulk where
 |grad C~| is round-off and its direction is noise.  The curvature uses only the normals of
 interface particles, with the moment matrix of eq. (5) rebuilt over that subset so that
-the divergence stays exact for a linearly varying normal.
+the divergence stays exact for a linearly varying normal.  That divergence is the
+curvature of the level set of C~ where the fit evaluates it, up to a band's width from
+the interface; it is carried to the interface (C = 1/2) as a sphere's or a circle's
+curvature would be (see ``curvature``), which removes the bias of a band that is
+one-sided on a particle scale.
 
 Force distribution: with ``density_scaled_csf`` the volume force is weighted by
 2 rho_i / (rho_l + rho_h) (Brackbill's density-scaled delta), so both phases get the same
@@ -37,6 +41,12 @@ from ..sph.operators import grad_w, gradient
 #   (almost) no interface neighbours, and its raw curvature is 0.
 CURVATURE_DET_MIN = 1e-3
 CURVATURE_TRACE_MIN = 1e-6
+# CURVATURE_OFFSET_MAX, of |kappa_i d_i| / (dim - 1), the distance from where kappa_i is
+#   evaluated to the interface as a fraction of the radius of curvature (see
+#   curvature): a band a few h wide on a radius of a few h (a drop of two or three
+#   particles across) leaves the correction itself uncertain, so it is capped at half
+#   the radius, a factor 2 on kappa.
+CURVATURE_OFFSET_MAX = 0.5
 
 
 @ti.func
@@ -70,19 +80,33 @@ def flag_interface(st: ti.template(), h: ti.f64, threshold: ti.f64):
 
 
 @ti.kernel
-def curvature(st: ti.template(), h: ti.f64):
-    """kappa_i = -div n over interface neighbours only (1/m), eq. (14)."""
+def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
+    """kappa_i = -div n over interface neighbours only (1/m), eq. (14), carried from the
+    level set where it is evaluated to the interface; dx is the particle spacing (m)."""
     for i in range(st.n_fluid):
         kappa = 0.0
         if st.interface[i]:
             m = ti.Matrix.zero(ti.f64, st.dim, st.dim)
             g = ti.Matrix.zero(ti.f64, st.dim, st.dim)  # sum (n_j - n_i) (x) grad W / psi_j
+            ci = st.colour[i]
+            unlike = 0         # a neighbour of the other phase seen
+            unlike_r2 = 0.0    # the nearest one's squared distance (m^2)
+            wsum = 0.0         # sum |grad W_ij| / psi_j over the interface neighbours
+            csum = ti.Vector.zero(ti.f64, st.dim)   # ... of those weights times x_j - x_i
             for k in range(st.n_nbr[i]):
                 j = st.nbr[i, k]
+                if st.colour[st.src[j]] != ci:
+                    r2 = (st.x[j] - st.x[i]).norm_sqr()
+                    if unlike == 0 or r2 < unlike_r2:
+                        unlike = 1
+                        unlike_r2 = r2
                 if st.interface[j]:
                     gw = grad_w(st, i, j, h) / st.psi[j]
                     m += (st.x[j] - st.x[i]).outer_product(gw)
                     g += (st.normal[j] - st.normal[i]).outer_product(gw)
+                    wn = gw.norm()
+                    wsum += wn
+                    csum += wn * (st.x[j] - st.x[i])
             det = m.determinant()
             div = 0.0
             if ti.abs(det) > CURVATURE_DET_MIN:
@@ -93,6 +117,29 @@ def curvature(st: ti.template(), h: ti.f64):
                 if tr > CURVATURE_TRACE_MIN:
                     div = st.dim * g.trace() / tr
             kappa = -div
+            if unlike:
+                # Carry kappa to the interface.  -div n is the curvature of the level sets
+                # near x_i, evaluated where the fit's weights sit: at the |grad W|-weighted
+                # centroid c_i of the interface neighbours, which is off x_i wherever the
+                # band is one-sided.  The colour step lies midway between unlike
+                # particles, so the interface is d_i = (nearest unlike distance - dx/2)
+                # from x_i along n (ahead of a light particle, behind a heavy one), and
+                # d_i - c_i . n from c_i.  A circle or sphere of radius R has curvature
+                # (dim-1)/r on the level set at r, which gives kappa_I = kappa_i /
+                # (1 - kappa_i d / (dim-1)): exact for circles and spheres (for a 3-D
+                # cylinder it is half the correction).  Measured on a sphere at R = 7.5 dx
+                # (the 3-D drop at 30 across), where the shell at R - 1.5 dx is on the
+                # interface and the one at R + 1.5 dx is not (|grad C~| h 0.149 vs
+                # 0.096): the band's mean kappa from +5.2 % to +0.4 % of 2/R; on the 2-D
+                # rings at 60 across from +0.15..0.30 % to +0.08..0.19 % of 1/R.
+                d_i = ti.sqrt(unlike_r2) - 0.5 * dx
+                if ci == 1:
+                    d_i = -d_i
+                if wsum > 0.0:
+                    d_i -= (csum / wsum).dot(st.normal[i])
+                shift = kappa * d_i / (st.dim - 1)
+                shift = ti.min(ti.max(shift, -CURVATURE_OFFSET_MAX), CURVATURE_OFFSET_MAX)
+                kappa = kappa / (1.0 - shift)
         st.curvature_raw[i] = kappa
 
 
