@@ -46,14 +46,14 @@ def _drop(ratio: float, t_end: float):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("ratio, measured", [(1.0, 0.0549), (10.0, 0.0909)])
+@pytest.mark.parametrize("ratio, measured", [(1.0, 0.0092), (10.0, 0.0092)])
 def test_static_drop_in_3d_laplace(ratio, measured):
     """A sphere R = H/4, sigma = 1 N/m, mu = 0.1 Pa s, at 30 across on spherical shells
     (the droplet's 3-D layout), at t = 0.2 s: the pressure jump against 2 sigma / R is
-    +5.5 % at ratio 1 and +9.1 % at ratio 10 -- the issue's 5 % is not met at 30 across
-    (R = 7.5 h: the CSF band, ~4h wide, is half the radius; at 40 across, ratio 1:
-    +3.7 %; 2-D on rings at 60 across, R = 15 h: +0.4 %).  Held to 1.5x the measured
-    error."""
+    +0.92 % at ratio 1 and at ratio 10 (the issue's bound: 5 %).  Before the curvature
+    was carried to the interface (surface_tension.curvature) these were +5.5 % and
+    +9.1 %: at R = 7.5 dx the band of interface particles is one-sided.  Held to 1.5x
+    the measured error."""
     lap = _drop(ratio, DROP_T)
     print(f"\n3-D drop, ratio {ratio}: jump {lap['jump_pa']:.4f} Pa against 2 sigma/R = "
           f"{lap['sigma_over_r_pa']:.4f} ({100 * lap['relative_error']:+.2f} %)")

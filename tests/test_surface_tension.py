@@ -21,11 +21,11 @@ MARGIN = 1.5      # bound / measured value
 # |mean kappa R - 1| on the rings, per radius (README: "mean within 0.2 % of 1/R")
 CURVATURE = {0.2: 0.0019, 0.25: 0.0012, 0.3: 0.0008}
 # static drop after t = 1 s: |Delta p R / sigma - 1|, and the capillary number of the
-# spurious currents over t in [0.5, 1] (README: +0.4 %, +2.9 %; Ca <= 1.9e-4)
-LAPLACE = {1.0: (0.0039, 1.87e-4), 10.0: (0.0286, 1.25e-4)}
+# spurious currents over t in [0.5, 1] (README: +0.2 %, +0.4 %; Ca <= 1.5e-4)
+LAPLACE = {1.0: (0.0018, 1.47e-4), 10.0: (0.0044, 1.16e-4)}
 # t = 0.3 s, density-scaled CSF: |Delta p R / sigma - 1| and the spurious speed (m/s);
-# plain CSF: the spurious speed (ratio 100: 2.8e-3 vs 1.56 m/s; the README says 1.1)
-SCALED_CSF = {10.0: (0.031, 2.43e-3, 0.130), 100.0: (0.041, 2.81e-3, 1.56)}
+# plain CSF: the spurious speed (ratio 100: 2.8e-3 vs 1.18 m/s; the README says 1.2)
+SCALED_CSF = {10.0: (0.0065, 2.43e-3, 0.130), 100.0: (0.0125, 2.82e-3, 1.18)}
 
 
 def _interface_curvature(sim):
@@ -56,6 +56,22 @@ def test_curvature_of_a_circle():
         assert abs(mean * radius - 1.0) < MARGIN * measured
 
 
+def test_curvature_of_a_sphere():
+    """The same band in 3-D: a sphere R = H/4 at 30 across on spherical shells (R = 7.5
+    dx, the 3-D drop of tests/test_physics3d.py).  kappa is 2/R on average within 1.5x
+    the error measured, +0.62 % (spread 0.8 %); 20 across +0.96 %, 40 across +0.14 %.
+    Before the curvature was carried to the interface: +4.2 % at 30 and +6.7 % at 20
+    (spread 2-3 %), the band there being one-sided (surface_tension.curvature)."""
+    sim = make_sim("case.dim=3", "case.kind=droplet", "resolution.nx=30")
+    assert sim.d.layout == "shells"
+    sim.refresh_geometry()
+    kappa = _interface_curvature(sim)
+    radius = sim.cfg.case.drop_radius * sim.width
+    print(f"\nsphere at 30 across: kappa mean R/2 - 1 = {kappa.mean() * radius / 2 - 1:+.4f}, "
+          f"spread {kappa.std() * radius / 2:.4f}, {len(kappa)} particles")
+    assert abs(kappa.mean() * radius / 2 - 1.0) < MARGIN * 0.0062
+
+
 def _laplace(sim, t_end):
     peak_late = 0.0
     while sim.t < t_end - 1e-12:
@@ -84,10 +100,10 @@ def test_droplet_kind_alone_is_the_static_drop():
 
 def test_static_drop_on_the_default_layout():
     """``case.kind=droplet`` with no other key (KIND_DEFAULTS, layout auto: rings) gives
-    Delta p within 1 % of sigma / R at 60 across: +0.43 % at t = 0.2 s (held to 1.5x,
-    0.65 %).  On the lattice the same run gives +2.75 % (the staircase interface's
-    capillary waves: +0.3 .. +2.8 % over the first 0.5 s; the rings hold +0.44 .. +0.39 %
-    from t = 0.1 to 1)."""
+    Delta p within 1 % of sigma / R at 60 across: +0.20 % at t = 0.2 s (held to 1.5x,
+    0.30 %).  On the lattice the same run gives +1.58 % (the staircase interface's
+    capillary waves).  Before the curvature was carried to the interface
+    (surface_tension.curvature) these read +0.43 % and +2.75 %."""
     sim = make_sim("case.kind=droplet")
     assert sim.cfg.case.layout == "auto" and sim.d.layout == "rings"
     jump, peak, _ = _laplace(sim, 0.2)
@@ -101,7 +117,8 @@ def test_static_drop_on_the_default_layout():
 @pytest.mark.parametrize("ratio", [1.0, 10.0])
 def test_static_drop_laplace_pressure(ratio):
     """Delta p = sigma / R after t = 1 s, on the droplet's default layout (rings), within
-    1.5x the error measured: +0.4 % at density ratio 1, +2.9 % at 10.
+    1.5x the error measured: +0.2 % at density ratio 1, +0.4 % at 10 (+0.4 % and +2.9 %
+    before the curvature was carried to the interface).
 
     Spurious currents: CSF on particles carries currents of capillary number
     Ca = u mu / sigma of order 1e-2 in the literature (Brackbill et al. 1992; Morris 2000
@@ -126,8 +143,9 @@ def test_density_scaled_csf_against_plain_csf(ratio):
     """At high density ratio, plain CSF (f_S / rho_i) accelerates the light side
     rho_h/rho_l times more than the heavy side for the same force; the density-scaled
     delta gives both the same acceleration.  Measured (t = 0.3 s): ratio 10: spurious
-    speed 2.4e-3 vs 0.13 m/s, a Laplace jump of 4.12 vs 3.24 (sigma/R = 4); ratio 100:
-    2.8e-3 vs 1.6 m/s, 4.17 vs 7.13.  Held to 1.5x (the plain speed to 1/1.5x)."""
+    speed 2.4e-3 vs 0.13 m/s, a Laplace jump of 4.03 vs 3.20 (sigma/R = 4); ratio 100:
+    2.8e-3 vs 1.2 m/s, 4.05 vs -0.46 (plain CSF has no usable jump there).  Held to 1.5x
+    (the plain speed to 1/1.5x)."""
     out = {}
     for scaled in (True, False):
         sim = make_sim(*DROP, f"case.density_ratio={ratio}",

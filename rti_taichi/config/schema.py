@@ -42,11 +42,12 @@ def choice(default: str, **options: str):
 
 # The particle layouts each case kind can start from, the one it was validated on first:
 # ``case.layout: auto`` picks that one.  droplet: concentric rings (the static drop at 60
-# across, density ratio 1: the Laplace jump +0.4 % of sigma/R, against +2.8 % on the
+# across, density ratio 1: the Laplace jump +0.2 % of sigma/R, against +1.6 % on the
 # lattice's staircase interface at t = 0.2 s; tests/test_surface_tension.py); rti and
 # stratified: the seed paper's lattice, on which the README's growth and rest numbers
 # were measured (the convergence study asks for columns itself).  Rings and columns are
-# 2-D layouts: in 3-D ``auto`` is the lattice for every kind (resolve_layout).
+# 2-D layouts: in 3-D ``auto`` is spherical shells for the droplet and the lattice for
+# every other kind (resolve_layout).
 LAYOUTS_OF_KIND: dict[str, tuple[str, ...]] = {
     "rti": ("lattice", "columns", "dithered"),
     "stratified": ("lattice",),
@@ -57,7 +58,7 @@ LAYOUTS_OF_KIND: dict[str, tuple[str, ...]] = {
 # What a case kind changes of the defaults below, for the keys a user leaves unset: the
 # set-up the kind was validated on, so that ``case.kind: droplet`` alone is the static
 # drop of tests/test_surface_tension.py (no gravity, sigma = 1 N/m, R = H/4 in a 1x1 box,
-# mu = 0.1 Pa s in both phases, density ratio 1, for 1 s): its Laplace jump is +0.4 % of
+# mu = 0.1 Pa s in both phases, density ratio 1, for 1 s): its Laplace jump is +0.2 % of
 # sigma / R at 60 across (with the rings layout, LAYOUTS_OF_KIND).  A value is left out
 # where the user set its alternative (``unless``): bond instead of sigma, reynolds
 # instead of viscosity.  In 3-D the same keys make the static drop a sphere in a 1x1x1 box
@@ -100,7 +101,8 @@ class CaseConfig:
     drop_radius: float = 0.25      # droplet case: radius in units of H (a sphere in 3-D)
     layout: str = choice(
         "auto", auto="the layout the kind was validated on (LAYOUTS_OF_KIND): droplet "
-                     "rings, rti and stratified lattice; in 3-D the lattice for every kind",
+                     "rings, rti and stratified lattice; in 3-D droplet shells, the others "
+                     "the lattice",
         lattice="the square (3-D: cubic) lattice, colours swapped at the interface (the "
                 "seed paper)",
         rings="droplet: concentric rings, a round drop (2-D only)",
@@ -204,7 +206,7 @@ class Config:
 def resolve_layout(kind: str, layout: str, dim: int = 2) -> str:
     """The particle layout a case of ``kind`` starts from: ``layout``, or for ``auto``
     the one the kind was validated on (the first of :data:`LAYOUTS_OF_KIND`); in 3-D
-    the lattice, the one layout written for 3-D."""
+    spherical shells for the droplet, the lattice for the others."""
     if layout != "auto":
         return layout
     if dim == 3:

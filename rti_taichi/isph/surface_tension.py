@@ -130,7 +130,7 @@ def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
                 # cylinder it is half the correction).  Measured on a sphere at R = 7.5 dx
                 # (the 3-D drop at 30 across), where the shell at R - 1.5 dx is on the
                 # interface and the one at R + 1.5 dx is not (|grad C~| h 0.149 vs
-                # 0.096): the band's mean kappa from +5.2 % to +0.4 % of 2/R; on the 2-D
+                # 0.096): the band's mean kappa from +4.2 % to +0.6 % of 2/R; on the 2-D
                 # rings at 60 across from +0.15..0.30 % to +0.08..0.19 % of 1/R.
                 d_i = ti.sqrt(unlike_r2) - 0.5 * dx
                 if ci == 1:
