@@ -19,7 +19,7 @@ DROP = ["case.kind=droplet", "case.gravity=0", "case.height=1.0", "case.sigma=1.
 MARGIN = 1.5      # bound / measured value
 
 # |mean kappa R - 1| on the rings, per radius (README: "mean within 0.2 % of 1/R")
-CURVATURE = {0.2: 0.0019, 0.25: 0.0012, 0.3: 0.0008}
+CURVATURE = {0.2: 0.0018, 0.25: 0.0012, 0.3: 0.0008}
 # static drop after t = 1 s: |Delta p R / sigma - 1|, and the capillary number of the
 # spurious currents over t in [0.5, 1] (README: +0.2 %, +0.4 %; Ca <= 1.5e-4)
 LAPLACE = {1.0: (0.0018, 1.47e-4), 10.0: (0.0044, 1.16e-4)}
@@ -59,9 +59,10 @@ def test_curvature_of_a_circle():
 def test_curvature_of_a_sphere():
     """The same band in 3-D: a sphere R = H/4 at 30 across on spherical shells (R = 7.5
     dx, the 3-D drop of tests/test_physics3d.py).  kappa is 2/R on average within 1.5x
-    the error measured, +0.62 % (spread 0.8 %); 20 across +0.96 %, 40 across +0.14 %.
-    Before the curvature was carried to the interface: +4.2 % at 30 and +6.7 % at 20
-    (spread 2-3 %), the band there being one-sided (surface_tension.curvature)."""
+    the error measured, +0.54 % (spread 0.31 %, bound 1.5x); 20 across +0.80 %, 40 across
+    +0.08 %.  Before the curvature was carried to the interface: +4.2 % at 30 and +6.7 %
+    at 20 (spread 2.0 % and 3.2 %), the band there being one-sided
+    (surface_tension.curvature)."""
     sim = make_sim("case.dim=3", "case.kind=droplet", "resolution.nx=30")
     assert sim.d.layout == "shells"
     sim.refresh_geometry()
@@ -69,7 +70,8 @@ def test_curvature_of_a_sphere():
     radius = sim.cfg.case.drop_radius * sim.width
     print(f"\nsphere at 30 across: kappa mean R/2 - 1 = {kappa.mean() * radius / 2 - 1:+.4f}, "
           f"spread {kappa.std() * radius / 2:.4f}, {len(kappa)} particles")
-    assert abs(kappa.mean() * radius / 2 - 1.0) < MARGIN * 0.0062
+    assert abs(kappa.mean() * radius / 2 - 1.0) < MARGIN * 0.0054
+    assert kappa.std() * radius / 2 < MARGIN * 0.0031
 
 
 def _laplace(sim, t_end):

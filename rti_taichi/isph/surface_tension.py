@@ -15,9 +15,9 @@ rows on each side that carry most of the delta function, and drops the bulk wher
 interface particles, with the moment matrix of eq. (5) rebuilt over that subset so that
 the divergence stays exact for a linearly varying normal.  That divergence is the
 curvature of the level set of C~ where the fit evaluates it, up to a band's width from
-the interface; it is carried to the interface (C = 1/2) as a sphere's or a circle's
-curvature would be (see ``curvature``), which removes the bias of a band that is
-one-sided on a particle scale.
+the interface; it is carried to the interface (the step of the colour C, not the
+C~ = 1/2 level) as a sphere's or a circle's curvature would be (see ``curvature``),
+which removes the bias of a band that is one-sided on a particle scale.
 
 Force distribution: with ``density_scaled_csf`` the volume force is weighted by
 2 rho_i / (rho_l + rho_h) (Brackbill's density-scaled delta), so both phases get the same
@@ -44,8 +44,8 @@ CURVATURE_TRACE_MIN = 1e-6
 # CURVATURE_OFFSET_MAX, of |kappa_i d_i| / (dim - 1), the distance from where kappa_i is
 #   evaluated to the interface as a fraction of the radius of curvature (see
 #   curvature): a band a few h wide on a radius of a few h (a drop of two or three
-#   particles across) leaves the correction itself uncertain, so it is capped at half
-#   the radius, a factor 2 on kappa.
+#   particles across) leaves the correction itself uncertain, and it amplifies the noise
+#   of kappa, so it is capped at half the radius, kappa times 2/3 to 2.
 CURVATURE_OFFSET_MAX = 0.5
 
 
@@ -91,6 +91,7 @@ def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
             ci = st.colour[i]
             unlike = 0         # a neighbour of the other phase seen
             unlike_r2 = 0.0    # the nearest one's squared distance (m^2)
+            unlike_n = 0.0     # ... and its distance along n_i (m)
             wsum = 0.0         # sum |grad W_ij| / psi_j over the interface neighbours
             csum = ti.Vector.zero(ti.f64, st.dim)   # ... of those weights times x_j - x_i
             for k in range(st.n_nbr[i]):
@@ -100,6 +101,7 @@ def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
                     if unlike == 0 or r2 < unlike_r2:
                         unlike = 1
                         unlike_r2 = r2
+                        unlike_n = ti.abs((st.x[j] - st.x[i]).dot(st.normal[i]))
                 if st.interface[j]:
                     gw = grad_w(st, i, j, h) / st.psi[j]
                     m += (st.x[j] - st.x[i]).outer_product(gw)
@@ -121,18 +123,21 @@ def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
                 # Carry kappa to the interface.  -div n is the curvature of the level sets
                 # near x_i, evaluated where the fit's weights sit: at the |grad W|-weighted
                 # centroid c_i of the interface neighbours, which is off x_i wherever the
-                # band is one-sided.  The colour step lies midway between unlike
-                # particles, so the interface is d_i = (nearest unlike distance - dx/2)
-                # from x_i along n (ahead of a light particle, behind a heavy one), and
-                # d_i - c_i . n from c_i.  A circle or sphere of radius R has curvature
-                # (dim-1)/r on the level set at r, which gives kappa_I = kappa_i /
-                # (1 - kappa_i d / (dim-1)): exact for circles and spheres (for a 3-D
-                # cylinder it is half the correction).  Measured on a sphere at R = 7.5 dx
-                # (the 3-D drop at 30 across), where the shell at R - 1.5 dx is on the
-                # interface and the one at R + 1.5 dx is not (|grad C~| h 0.149 vs
-                # 0.096): the band's mean kappa from +4.2 % to +0.6 % of 2/R; on the 2-D
-                # rings at 60 across from +0.15..0.30 % to +0.08..0.19 % of 1/R.
-                d_i = ti.sqrt(unlike_r2) - 0.5 * dx
+                # band is one-sided.  The colour step lies half a spacing short of the
+                # nearest unlike particle, so it is d_i = (that particle's distance along
+                # n - dx/2) from x_i along n (ahead of a light particle, behind a heavy
+                # one), and d_i - c_i . n from c_i.  (The distance along n, not the
+                # straight one: on staggered shells the nearest unlike particle is off
+                # the normal, and the straight distance made kappa's spread 2.6 times
+                # larger.)  A circle or sphere of radius R has curvature (dim-1)/r on the
+                # level set at r, which gives kappa_I = kappa_i / (1 - kappa_i d /
+                # (dim-1)); for a 3-D cylinder that is half the correction it needs, for
+                # a saddle none.  Measured on a sphere at R = 7.5 dx (the 3-D drop at 30
+                # across), where the shell at R - 1.5 dx is on the interface and the one
+                # at R + 1.5 dx is not (|grad C~| h 0.149 vs 0.096): the band's mean kappa
+                # from +4.2 % to +0.5 % of 2/R, its spread from 2.0 % to 0.3 %; on the
+                # 2-D rings at 60 across from +0.15..0.30 % to +0.08..0.18 % of 1/R.
+                d_i = unlike_n - 0.5 * dx
                 if ci == 1:
                     d_i = -d_i
                 if wsum > 0.0:
