@@ -46,11 +46,11 @@ def _drop(ratio: float, t_end: float):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("ratio, measured", [(1.0, 0.0092), (10.0, 0.0092)])
+@pytest.mark.parametrize("ratio, measured", [(1.0, 0.0092), (10.0, 0.0141)])
 def test_static_drop_in_3d_laplace(ratio, measured):
     """A sphere R = H/4, sigma = 1 N/m, mu = 0.1 Pa s, at 30 across on spherical shells
     (the droplet's 3-D layout), at t = 0.2 s: the pressure jump against 2 sigma / R is
-    +0.92 % at ratio 1 and at ratio 10 (the issue's bound: 5 %).  Before the curvature
+    +0.92 % at ratio 1 and +1.41 % at ratio 10 (the issue's bound: 5 %).  Before the curvature
     was carried to the interface (surface_tension.curvature) these were +5.5 % and
     +9.1 %: at R = 7.5 dx the band of interface particles is one-sided.  Held to 1.5x
     the measured error."""

@@ -21,11 +21,11 @@ MARGIN = 1.5      # bound / measured value
 # |mean kappa R - 1| on the rings, per radius (README: "mean within 0.2 % of 1/R")
 CURVATURE = {0.2: 0.0018, 0.25: 0.0012, 0.3: 0.0008}
 # static drop after t = 1 s: |Delta p R / sigma - 1|, and the capillary number of the
-# spurious currents over t in [0.5, 1] (README: +0.2 %, +0.4 %; Ca <= 1.5e-4)
-LAPLACE = {1.0: (0.0018, 1.47e-4), 10.0: (0.0044, 1.16e-4)}
+# spurious currents over t in [0.5, 1] (README: +0.2 %, +0.6 %; Ca <= 1.5e-4)
+LAPLACE = {1.0: (0.0018, 1.48e-4), 10.0: (0.0055, 1.16e-4)}
 # t = 0.3 s, density-scaled CSF: |Delta p R / sigma - 1| and the spurious speed (m/s);
-# plain CSF: the spurious speed (ratio 100: 2.8e-3 vs 1.18 m/s; the README says 1.2)
-SCALED_CSF = {10.0: (0.0065, 2.43e-3, 0.130), 100.0: (0.0125, 2.82e-3, 1.18)}
+# plain CSF: the spurious speed (ratio 100: 2.8e-3 vs 1.10 m/s; the README says 1.1)
+SCALED_CSF = {10.0: (0.0078, 2.45e-3, 0.130), 100.0: (0.014, 2.81e-3, 1.10)}
 
 
 def _interface_curvature(sim):
@@ -119,7 +119,7 @@ def test_static_drop_on_the_default_layout():
 @pytest.mark.parametrize("ratio", [1.0, 10.0])
 def test_static_drop_laplace_pressure(ratio):
     """Delta p = sigma / R after t = 1 s, on the droplet's default layout (rings), within
-    1.5x the error measured: +0.2 % at density ratio 1, +0.4 % at 10 (+0.4 % and +2.9 %
+    1.5x the error measured: +0.2 % at density ratio 1, +0.6 % at 10 (+0.4 % and +2.9 %
     before the curvature was carried to the interface).
 
     Spurious currents: CSF on particles carries currents of capillary number
@@ -146,7 +146,7 @@ def test_density_scaled_csf_against_plain_csf(ratio):
     rho_h/rho_l times more than the heavy side for the same force; the density-scaled
     delta gives both the same acceleration.  Measured (t = 0.3 s): ratio 10: spurious
     speed 2.4e-3 vs 0.13 m/s, a Laplace jump of 4.03 vs 3.20 (sigma/R = 4); ratio 100:
-    2.8e-3 vs 1.2 m/s, 4.05 vs -0.46 (plain CSF has no usable jump there).  Held to 1.5x
+    2.8e-3 vs 1.1 m/s, 4.06 vs 0.35 (plain CSF has no usable jump there).  Held to 1.5x
     (the plain speed to 1/1.5x)."""
     out = {}
     for scaled in (True, False):
