@@ -13,9 +13,11 @@ def _exact_pressure(cfg, y):
                     d.rho_light * d.gravity * (top - yi) + d.rho_heavy * d.gravity * (yi - y))
 
 
-def test_stratified_stays_at_rest():
+def _rest(*overrides):
+    """(max speed / sqrt(gH) after t* = 2, its peak over the run, the pressure's largest
+    and mean error relative to rho g depth, steps) of the stratified case, ratio 1.8."""
     cfg = load_config(overrides=["case.kind=stratified", "case.density_ratio=1.8",
-                                 "case.reynolds=420"])
+                                 "case.reynolds=420", *overrides])
     sim = Simulation(cfg)
     t_end = 2.0 * sim.d.time_unit
     peak = 0.0
@@ -28,12 +30,27 @@ def test_stratified_stays_at_rest():
     pe = _exact_pressure(cfg, a["y"])
     below_top = a["y"] < cfg.case.height - sim.d.dx
     rel = np.abs(a["p"] - pe)[below_top] / pe[below_top]
-    print(f"\nafter t* = 2 ({sim.step_count} steps): max speed {speed:.2e} sqrt(gH) "
-          f"(peak {peak / scale:.2e}); pressure error max {rel.max():.2e}, "
-          f"mean {rel.mean():.2e} of rho g depth")
+    print(f"\n{' '.join(overrides) or 'defaults'}: after t* = 2 ({sim.step_count} steps): "
+          f"max speed {speed:.2e} sqrt(gH) (peak {peak / scale:.2e}); pressure error max "
+          f"{rel.max():.2e}, mean {rel.mean():.2e} of rho g depth")
+    return speed, peak / scale, rel.max()
+
+
+def test_stratified_stays_at_rest():
+    speed, _, err = _rest()
     # measured (69 steps): 5.5e-4 and 1.29e-3 (README, Validation); held to 1.5x
     assert speed < 8.0e-4
-    assert rel.max() < 1.9e-3
+    assert err < 1.9e-3
+
+
+def test_stratified_rest_is_exact_with_the_step_pair_density():
+    """``solver.pair_density: step`` (isph/pressure.py) makes the pressure force across a
+    flat density jump exact: the fluid stays at rest to rounding.  Measured at 60 across,
+    t* = 2: max speed 9.9e-14 sqrt(gH), pressure error 3.0e-14 of rho g depth (the mean
+    pair density: 5.5e-4 and 1.3e-3, above).  Both bounds are rounding bounds, 1e-12."""
+    speed, peak, err = _rest("solver.pair_density=step")
+    assert speed < 1e-12 and peak < 1e-12
+    assert err < 1e-12
 
 
 def test_fluid_at_rest_without_gravity_stays_put():

@@ -36,6 +36,19 @@ def test_stratified_rest_in_3d_at_20_across():
     assert speed3 < 1.5 * 4.71e-3
 
 
+@pytest.mark.slow
+def test_stratified_rest_in_3d_at_20_across_with_the_step_pair_density():
+    """Issue 17, item 3 (max speed < 1e-3 sqrt(gH) at 20 x 20 x 40, t* = 2) with
+    ``solver.pair_density: step``: 1.6e-14 sqrt(gH), at rest to rounding (a rounding
+    bound, 1e-12).  The default, the mean pair density, gives 4.71e-3 (above)."""
+    sim = make_sim("case.dim=3", "case.kind=stratified", "resolution.nx=20",
+                   "solver.pair_density=step")
+    run_until(sim, 2.0)
+    speed = sim.max_speed / np.sqrt(sim.d.gravity * sim.width)
+    print(f"\n3-D rest at 20 across, step pair density: {speed:.2e} sqrt(gH)")
+    assert speed < 1e-12
+
+
 def _drop(ratio: float, t_end: float):
     sim = make_sim("case.dim=3", "case.kind=droplet", "resolution.nx=30",
                    f"case.density_ratio={ratio}")

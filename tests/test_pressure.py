@@ -38,7 +38,7 @@ def test_manufactured_pressure_is_recovered():
     sim.ppe.set_pressure(p)
     boundary.fill_ghost_pressure(st, dt)
     div_before = np.abs(st.fluid("div")).max()
-    project_velocity(st, sim.h, dt)
+    project_velocity(st, 0, sim.h, dt)
     boundary.fill_ghost_velocity_div(st, st.v)
     operators.divergence_field(st, st.v, st.div, sim.h)
     div_after = np.abs(st.fluid("div"))
@@ -124,3 +124,23 @@ def test_lean_cg_is_pyamgs_cg():
     assert np.allclose(ours_res, ref_res, rtol=1e-9, atol=0)
     assert np.abs(x - xr).max() <= 1e-10 * np.abs(xr).max()
     assert np.linalg.norm(b - a @ x) < 1e-8 * np.linalg.norm(b)
+
+
+def test_step_pair_density_keeps_the_matrix_symmetric():
+    """``solver.pair_density: step`` on the benchmark's wavy interface after a few steps
+    (with walls, so mirror ghosts are in the pairs): A stays symmetric (CG needs it) and,
+    at the same state, differs from the mean pair density's A only in the rows of
+    particles with a neighbour of the other phase."""
+    sim = make_sim("resolution.nx=24", "case.interface.amplitude=0.1",
+                   "solver.pair_density=step")
+    for _ in range(3):
+        sim.step(10.0)
+    sim.refresh_geometry()
+    step = sim.st.fluid("step_dist")
+    a = sim.ppe.assemble(sim.h, 0.01).copy()
+    sim.ppe.at_step = 0
+    m = sim.ppe.assemble(sim.h, 0.01).copy()
+    assert abs(a - a.T).max() < 1e-14 * abs(a).max()
+    rows = np.flatnonzero(np.asarray(abs(a - m).sum(axis=1)).ravel() > 0)
+    assert len(rows) > 0                         # the option does something
+    assert np.all(step[rows] > 0)                # ... only next to the other phase

@@ -110,6 +110,19 @@ def test_rest_in_3d_is_the_rest_in_2d_at_the_same_resolution():
     assert speeds[0] > 0 and abs(speeds[1] / speeds[0] - 1) < 0.05
 
 
+def test_rest_in_3d_is_exact_with_the_step_pair_density():
+    """With ``solver.pair_density: step`` (isph/pressure.py) the pressure force across the
+    flat jump is exact in 3-D too, mirrors on all six faces included: at 12 across, t* = 2,
+    the max speed is 4.5e-15 sqrt(gH) (the mean pair density: 1.1e-2).  A rounding
+    bound, 1e-12."""
+    sim = make_sim("case.dim=3", "case.kind=stratified", "resolution.nx=12",
+                   "solver.pair_density=step")
+    run_until(sim, 2.0)
+    speed = sim.max_speed / np.sqrt(sim.d.gravity * sim.width)
+    print(f"\n3-D rest, step pair density, 12 across: {speed:.2e} sqrt(gH)")
+    assert speed < 1e-12
+
+
 def test_3d_config_sizes_the_state():
     cfg = load_config(overrides=["case.dim=3", *TINY])
     d = cfg.derived()

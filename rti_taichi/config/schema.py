@@ -158,6 +158,11 @@ class SolverConfig:
     neighbour_capacity: int = 0    # 0: sized automatically from h/dx
     interface_threshold: float = 0.1  # |grad C| h above which a particle is "on the interface"
     density_scaled_csf: bool = True   # Brackbill's density-weighted delta (uniform acceleration)
+    pair_density: str = choice(
+        "mean", mean="(rho_i + rho_j)/2 for every pair of the PPE and the projection (the "
+                     "validated default)",
+        step="across the interface each side weighted by its distance to the colour step: "
+             "exact hydrostatics across a flat density jump (isph/pressure.py)")
     max_speed_factor: float = 20.0    # watchdog: stop if |v| > factor * sqrt(g H)
     ppe_fail_limit: int = 5           # watchdog: stop after this many PPE failures in a row
     stop_at_wall: bool = True      # stop when the spike tip is within 2 dx of the bottom wall

@@ -24,6 +24,16 @@ the second term demanding that the number density at r* return to the lattice va
 psi0 = 1/dx^2 within about 1/gamma steps (``solver.density_relaxation``, gamma = 0 turns
 it off).  At rest on the lattice psi* = psi0 and the term vanishes.
 
+Pair density across the interface (``solver.pair_density``).  The mean (rho_i + rho_j)/2
+is exact for the hydrostatic pressure of a flat density jump only when the jump lies
+midway between i and j; for a pair 3 dx apart with the jump 0.5 dx from one end the
+pressure difference it implies is 19 % off, and the fluid at rest moves (4.8e-3 sqrt(gH)
+at 20 across, t* = 2).  With ``step`` an unlike pair's density weights each side by its
+distance to the colour step, rho_ij = (d_i rho_i + d_j rho_j) / (d_i + d_j) (d from
+surface_tension.colour_step_distances): p_j - p_i = rho_ij g . x_ij is then exact across
+a flat jump, as in a ghost-fluid discretisation, and the same fluid stays at rest to
+rounding (1.8e-14).  Symmetric in i and j, so A stays symmetric.
+
 Ghost pressures follow the Neumann condition (see :mod:`boundary`): p_g = p_k + o_g,
 with o_g moved to the right-hand side.
 
@@ -55,9 +65,23 @@ from ..sph.kernel import kernel_f
 UNIFORM_SOURCE_RTOL = 1e-10
 
 
+@ti.func
+def step_inverse_density(st: ti.template(), i: ti.i32, j: ti.i32) -> ti.f64:
+    """1/rho_ij = (d_i + d_j)/(d_i rho_i + d_j rho_j) (m^3/kg) of the pair density ``step``
+    (see the module docstring) for a pair across the interface; 0 for a pair within one
+    phase, which keeps the mean's 2/(rho_i + rho_j) and its rounding."""
+    r = 0.0
+    if st.colour[st.src[j]] != st.colour[i]:
+        di = st.step_dist[i]
+        dj = st.step_dist[j]
+        if di > 0.0 and dj > 0.0:
+            r = (di + dj) / (di * st.rho[i] + dj * st.rho[j])
+    return r
+
+
 @ti.kernel
-def _assemble(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax: ti.f64,
-              indptr: ti.types.ndarray(), indices: ti.types.ndarray(),
+def _assemble(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64,
+              relax: ti.f64, indptr: ti.types.ndarray(), indices: ti.types.ndarray(),
               data: ti.types.ndarray(), b: ti.types.ndarray()):
     """The PPE rows straight into CSR arrays, one pass over each particle's neighbours.
 
@@ -94,6 +118,10 @@ def _assemble(st: ti.template(), h: ti.f64, dt: ti.f64, psi0: ti.f64, relax: ti.
             f = kernel_f(xij.norm(), h, st.dim)
             g += (st.vstar[j] - st.vstar[i]).outer_product(f * xij) / st.psi[j]
             e = -vi / st.psi[j] * 2.0 / (st.rho[i] + st.rho[j]) * f
+            if ti.static(at_step):
+                r = step_inverse_density(st, i, j)
+                if r > 0.0:
+                    e = -vi / st.psi[j] * r * f
             col = st.src[j]
             if j >= n:
                 # ghost: p_g = p_src + rho_src v*_src . gdisp / dt
@@ -149,9 +177,11 @@ class PressureSolver:
     """Assembles and solves the PPE of one simulation; keeps the AMG hierarchy."""
 
     def __init__(self, st, tol: float = 1e-8, maxiter: int = 300, rebuild_every: int = 25,
-                 rebuild_iters: int = 40, psi0: float = 1.0, relax: float = 0.0):
+                 rebuild_iters: int = 40, psi0: float = 1.0, relax: float = 0.0,
+                 at_step: int = 0):
         n, w = st.n_fluid, st.nbr_cap + 1
         self.st = st
+        self.at_step = at_step      # 1: the pair density ``step`` (module docstring)
         self.n = n
         self.tol = tol
         self.psi0 = psi0
@@ -170,8 +200,8 @@ class PressureSolver:
         self.last_iterations = 0
 
     def assemble(self, h: float, dt: float) -> sp.csr_matrix:
-        _assemble(self.st, h, dt, self.psi0, self.relax, self.indptr, self.indices,
-                  self.data, self.b)
+        _assemble(self.st, self.at_step, h, dt, self.psi0, self.relax, self.indptr,
+                  self.indices, self.data, self.b)
         nnz = int(self.indptr[-1])
         a = sp.csr_matrix((self.data[:nnz], self.indices[:nnz], self.indptr),
                           shape=(self.n, self.n), copy=False)
@@ -266,7 +296,7 @@ class PressureSolver:
 
 
 @ti.kernel
-def project_velocity(st: ti.template(), h: ti.f64, dt: ti.f64):
+def project_velocity(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64):
     """v^{n+1} = v* - (dt/rho) grad p, eq. (17), with the corrective gradient of eq. (5)
     written with the same pair density as the PPE:
     (grad p / rho)_i = a^{-1} sum_j 2 (p_j - p_i) / (rho_i + rho_j) grad W_ij / psi_j,
@@ -277,6 +307,13 @@ def project_velocity(st: ti.template(), h: ti.f64, dt: ti.f64):
         for k in range(st.n_nbr[i]):
             j = st.nbr[i, k]
             xij = st.x[i] - st.x[j]
-            g += 2.0 * (st.p[j] - st.p[i]) / (st.rho[i] + st.rho[j]) / st.psi[j] * \
-                kernel_f(xij.norm(), h, st.dim) * xij
+            if ti.static(at_step):
+                w = 2.0 * (st.p[j] - st.p[i]) / (st.rho[i] + st.rho[j]) / st.psi[j]
+                r = step_inverse_density(st, i, j)
+                if r > 0.0:
+                    w = (st.p[j] - st.p[i]) * r / st.psi[j]
+                g += w * kernel_f(xij.norm(), h, st.dim) * xij
+            else:   # (one expression: its rounding is the default run's, bit for bit)
+                g += 2.0 * (st.p[j] - st.p[i]) / (st.rho[i] + st.rho[j]) / st.psi[j] * \
+                    kernel_f(xij.norm(), h, st.dim) * xij
         st.v[i] = st.vstar[i] - dt * (st.corr[i] @ g)

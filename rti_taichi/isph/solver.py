@@ -186,7 +186,8 @@ class Simulation:
         self.ppe = PressureSolver(self.st, tol=s.ppe_tol, maxiter=s.ppe_maxiter,
                                   rebuild_every=s.amg_rebuild_every,
                                   rebuild_iters=s.amg_rebuild_iters,
-                                  psi0=1.0 / d.dx ** self.dim, relax=s.density_relaxation)
+                                  psi0=1.0 / d.dx ** self.dim, relax=s.density_relaxation,
+                                  at_step=int(s.pair_density == "step"))
         self.p = p.astype(np.float64).copy()
         self.t = 0.0
         self.step_count = 0
@@ -224,6 +225,8 @@ class Simulation:
         # the correction and grad C~ in one pass (their neighbour sums are independent)
         operators.correction_and_gradient(st, h, st.smooth_colour, st.grad_c)
         surface_tension.flag_interface(st, h, self.cfg.solver.interface_threshold)
+        if self.ppe.at_step:
+            surface_tension.colour_step_distances(st, self.d.dx)
         boundary.fill_ghost_scalars(st)
         if self.d.sigma > 0:
             surface_tension.curvature(st, h, self.d.dx)
@@ -314,7 +317,7 @@ class Simulation:
         self.p = self._gauge(p)
         self.ppe.set_pressure(self.p)
         boundary.fill_ghost_pressure(st, dt)
-        project_velocity(st, h, dt)
+        project_velocity(st, self.ppe.at_step, h, dt)
         advect(st, dt)
         if s.shifting > 0:
             if s.shifting_velocity_correction:

@@ -47,6 +47,46 @@ CURVATURE_TRACE_MIN = 1e-6
 #   particles across) leaves the correction itself uncertain, and it amplifies the noise
 #   of kappa, so it is capped at half the radius, kappa times 2/3 to 2.
 CURVATURE_OFFSET_MAX = 0.5
+# STEP_DISTANCE_MIN, of dx: the least distance to the colour step a particle is given
+#   (colour_step_distances).  A particle whose nearest unlike neighbour lies less than
+#   dx/2 away along n (compressed or mixed) would otherwise get no weight, or a negative
+#   one, in its pair densities; a twentieth of a spacing keeps it counted.
+STEP_DISTANCE_MIN = 0.05
+
+
+@ti.func
+def unlike_along_normal(st: ti.template(), i: ti.i32, n):
+    """(1, its distance along the unit vector n (m)) for the nearest neighbour of particle
+    i of the other phase, (0, 0) if i has none: where the colour step is (it lies half a
+    spacing short of that particle)."""
+    found = 0
+    best = 0.0      # the nearest unlike neighbour's squared distance (m^2)
+    dn = 0.0
+    for k in range(st.n_nbr[i]):
+        j = st.nbr[i, k]
+        if st.colour[st.src[j]] != st.colour[i]:
+            r2 = (st.x[j] - st.x[i]).norm_sqr()
+            if found == 0 or r2 < best:
+                found = 1
+                best = r2
+                dn = ti.abs((st.x[j] - st.x[i]).dot(n))
+    return ti.Vector([ti.cast(found, ti.f64), dn])
+
+
+@ti.kernel
+def colour_step_distances(st: ti.template(), dx: ti.f64):
+    """st.step_dist = each particle's distance (m) to the colour step along grad C~, for the
+    particles with a neighbour of the other phase (else 0), at least STEP_DISTANCE_MIN dx
+    (pressure.pair_density: step)."""
+    for i in range(st.n_fluid):
+        d = 0.0
+        g = st.grad_c[i]
+        gn = g.norm()
+        if gn > 0.0:
+            u = unlike_along_normal(st, i, g / gn)
+            if u[0] > 0.0:
+                d = ti.max(u[1] - 0.5 * dx, STEP_DISTANCE_MIN * dx)
+        st.step_dist[i] = d
 
 
 @ti.func
@@ -88,20 +128,10 @@ def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
         if st.interface[i]:
             m = ti.Matrix.zero(ti.f64, st.dim, st.dim)
             g = ti.Matrix.zero(ti.f64, st.dim, st.dim)  # sum (n_j - n_i) (x) grad W / psi_j
-            ci = st.colour[i]
-            unlike = 0         # a neighbour of the other phase seen
-            unlike_r2 = 0.0    # the nearest one's squared distance (m^2)
-            unlike_n = 0.0     # ... and its distance along n_i (m)
             wsum = 0.0         # sum |grad W_ij| / psi_j over the interface neighbours
             csum = ti.Vector.zero(ti.f64, st.dim)   # ... of those weights times x_j - x_i
             for k in range(st.n_nbr[i]):
                 j = st.nbr[i, k]
-                if st.colour[st.src[j]] != ci:
-                    r2 = (st.x[j] - st.x[i]).norm_sqr()
-                    if unlike == 0 or r2 < unlike_r2:
-                        unlike = 1
-                        unlike_r2 = r2
-                        unlike_n = ti.abs((st.x[j] - st.x[i]).dot(st.normal[i]))
                 if st.interface[j]:
                     gw = grad_w(st, i, j, h) / st.psi[j]
                     m += (st.x[j] - st.x[i]).outer_product(gw)
@@ -119,7 +149,8 @@ def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
                 if tr > CURVATURE_TRACE_MIN:
                     div = st.dim * g.trace() / tr
             kappa = -div
-            if unlike:
+            unlike = unlike_along_normal(st, i, st.normal[i])
+            if unlike[0] > 0.0:
                 # Carry kappa to the interface.  -div n is the curvature of the level sets
                 # near x_i, evaluated where the fit's weights sit: at the |grad W|-weighted
                 # centroid c_i of the interface neighbours, which is off x_i wherever the
@@ -137,8 +168,8 @@ def curvature(st: ti.template(), h: ti.f64, dx: ti.f64):
                 # at R + 1.5 dx is not (|grad C~| h 0.149 vs 0.096): the band's mean kappa
                 # from +4.2 % to +0.5 % of 2/R, its spread from 2.0 % to 0.3 %; on the
                 # 2-D rings at 60 across from +0.15..0.30 % to +0.08..0.18 % of 1/R.
-                d_i = unlike_n - 0.5 * dx
-                if ci == 1:
+                d_i = unlike[1] - 0.5 * dx
+                if st.colour[i] == 1:
                     d_i = -d_i
                 if wsum > 0.0:
                     d_i -= (csum / wsum).dot(st.normal[i])

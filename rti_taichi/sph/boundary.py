@@ -110,13 +110,15 @@ def ghost_velocity_noslip(st: ti.template(), f: ti.template(), g: ti.i32):
 
 @ti.kernel
 def fill_ghost_scalars(st: ti.template()):
-    """Copy number density and smoothed colour from the sources."""
+    """Copy number density, smoothed colour and the interface geometry from the
+    sources (normals mirrored)."""
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
     for k in range(st.n_ghost[None]):
         g = st.n_fluid + k
         s = st.src[g]
         st.psi[g] = st.psi[s]
         st.smooth_colour[g] = st.smooth_colour[s]
+        st.step_dist[g] = st.step_dist[s]
         st.grad_c[g] = st.grad_c[s]
         st.interface[g] = st.interface[s]
         n = st.normal[s]

@@ -95,7 +95,7 @@ _FIELDS = (
     ("vector", "all", "x v vstar vsub grad_c normal gdisp"),
     ("vector", "fluid", "x_old v_old acc visc shift shift_dv"),
     ("matrix", "fluid", "corr"),
-    ("scalar", "all", "p rho mu smooth_colour psi"),
+    ("scalar", "all", "p rho mu smooth_colour psi step_dist"),
     ("scalar", "fluid", "lap_norm curvature curvature_raw div"),
     ("int", "all", "colour interface src"),
     ("ivector", "all", "refl"),
@@ -117,6 +117,7 @@ class ParticleState:
     corr      the inverse transposed moment matrix of the corrective gradient, eq. (5)
     lap_norm  d / D_i, the renormalisation of the second-derivative operators
     normal, curvature, grad_c   interface geometry for CSF, eqs. (12)-(14)
+    step_dist the distance (m) to the colour step (surface_tension.colour_step_distances)
     src, refl, gdisp  ghost bookkeeping: source particle, reflected axes, mirror offset
     box       the box's extent along each axis (m), the vertical last (set_box)
 
