@@ -103,7 +103,7 @@ def test_droplet_kind_alone_is_the_static_drop():
 def test_static_drop_on_the_default_layout():
     """``case.kind=droplet`` with no other key (KIND_DEFAULTS, layout auto: rings) gives
     Delta p within 1 % of sigma / R at 60 across: +0.20 % at t = 0.2 s (held to 1.5x,
-    0.30 %).  On the lattice the same run gives +1.58 % (the staircase interface's
+    0.30 %).  On the lattice the same run gives +1.70 % (the staircase interface's
     capillary waves).  Before the curvature was carried to the interface
     (surface_tension.curvature) these read +0.43 % and +2.75 %."""
     sim = make_sim("case.kind=droplet")

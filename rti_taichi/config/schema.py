@@ -42,7 +42,7 @@ def choice(default: str, **options: str):
 
 # The particle layouts each case kind can start from, the one it was validated on first:
 # ``case.layout: auto`` picks that one.  droplet: concentric rings (the static drop at 60
-# across, density ratio 1: the Laplace jump +0.2 % of sigma/R, against +1.6 % on the
+# across, density ratio 1: the Laplace jump +0.2 % of sigma/R, against +1.7 % on the
 # lattice's staircase interface at t = 0.2 s; tests/test_surface_tension.py); rti and
 # stratified: the seed paper's lattice, on which the README's growth and rest numbers
 # were measured (the convergence study asks for columns itself).  Rings and columns are
