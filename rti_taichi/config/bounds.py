@@ -168,7 +168,7 @@ def _disk_bytes_per_particle(dim: int) -> tuple[int, int, int]:
 # (tests/test_config3d.py).
 # The particle state, sph/particles._FIELDS (the test counts them there): per entry of
 # fluid and ghosts, and per fluid particle; "int" of the fluid is the neighbour count.
-_STATE_ALL = {"vector": 7, "ivector": 1, "scalar": 5, "int": 3}
+_STATE_ALL = {"vector": 7, "ivector": 1, "scalar": 6, "int": 3}
 _STATE_FLUID = {"vector": 6, "matrix": 1, "scalar": 4, "int": 1}
 _GRID_INTS = 2              # neighbours.py: each entry's cell and its place in the cell list
 _BYTES_PER_SLOT = 4         # the neighbour table: an int32 a slot
