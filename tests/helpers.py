@@ -17,6 +17,14 @@ def run_until(sim, t_star: float) -> None:
         sim.step(t_end)
 
 
+def rest_speed(dim: int, nx: int, *overrides) -> float:
+    """Max speed / sqrt(gH) of the stratified case (heavy below, at rest) after t* = 2."""
+    sim = make_sim(f"case.dim={dim}", "case.kind=stratified", f"resolution.nx={nx}",
+                   *overrides)
+    run_until(sim, 2.0)
+    return sim.max_speed / np.sqrt(sim.d.gravity * sim.width)
+
+
 def all_positions(sim):
     """Positions of fluid particles and current ghosts, (n_fluid + n_ghost, dim)."""
     n = sim.st.n_fluid + sim.st.n_ghost[None]

@@ -12,8 +12,9 @@ Measured ratios, 60 x 120 / 100 x 200 (lattice layout, full viscous stress): 0.9
 0.988 (density ratio 1.8, Re 420, no tension), 0.994 / 1.002 (ratio 2, Re 300, Bo 100),
 0.989 / 1.002 (ratio 5); largest gap between the curves on the window 5.2 / 2.1 %,
 1.5 / 0.2 %, 2.0 / 0.3 % (the Bo 100 cases since the curvature is carried to the
-interface, surface_tension.curvature: before, 0.993 / 1.001 and 0.988 / 1.002).  The issue's 10 % is tightened to 5 % on the rate (every case
-is within 2.9 % at 60 and 1.2 % at 100) and the curves must agree within 7.5 % (the worst
+interface, surface_tension.curvature: before, 0.993 / 1.001 and 0.988 / 1.002).  The
+issue's 10 % is tightened to 5 % on the rate (every case is within 2.9 % at 60 and
+1.2 % at 100) and the curves must agree within 7.5 % (the worst
 case, 5.2 %, falls to 2.1 % at 100 x 200, about as dx^2).  Against Chandrasekhar's
 normal-mode rate the same runs read 1.022, 1.069, 1.048 -- the fit's start-up bias, not
 the solver.  With the viscous force div(mu grad v) alone (solver.viscous_stress:

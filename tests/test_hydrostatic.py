@@ -15,7 +15,7 @@ def _exact_pressure(cfg, y):
 
 def _rest(*overrides):
     """(max speed / sqrt(gH) after t* = 2, its peak over the run, the pressure's largest
-    and mean error relative to rho g depth, steps) of the stratified case, ratio 1.8."""
+    error relative to rho g depth) of the stratified case, ratio 1.8."""
     cfg = load_config(overrides=["case.kind=stratified", "case.density_ratio=1.8",
                                  "case.reynolds=420", *overrides])
     sim = Simulation(cfg)

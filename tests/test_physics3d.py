@@ -9,19 +9,12 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from rti_taichi.isph.diagnostics import laplace
-from tests.helpers import make_sim, run_until
+from tests.helpers import make_sim, rest_speed, run_until
 
 ENV = dict(os.environ, RTI_TAICHI_THREADS=os.environ.get("RTI_TAICHI_THREADS", "2"))
-
-
-def _rest_speed(dim: int, nx: int) -> float:
-    sim = make_sim(f"case.dim={dim}", "case.kind=stratified", f"resolution.nx={nx}")
-    run_until(sim, 2.0)
-    return sim.max_speed / np.sqrt(sim.d.gravity * sim.width)
 
 
 @pytest.mark.slow
@@ -30,7 +23,7 @@ def test_stratified_rest_in_3d_at_20_across():
     2-D method's own value at 20 across (4.82e-3); the issue's 1e-3 is what both reach
     at about 45 across (2-D: 1.33e-3 at 40, 5.5e-4 at 60; 3-D: 2.32e-3 at 30), so it is
     not met at 20: the spurious speed lives at the density jump and falls as dx^2."""
-    speed3, speed2 = _rest_speed(3, 20), _rest_speed(2, 20)
+    speed3, speed2 = rest_speed(3, 20), rest_speed(2, 20)
     print(f"\nrest at 20 across, t* = 2: 3-D {speed3:.3e}, 2-D {speed2:.3e} sqrt(gH)")
     assert abs(speed3 / speed2 - 1) < 0.05
     assert speed3 < 1.5 * 4.71e-3
@@ -41,10 +34,7 @@ def test_stratified_rest_in_3d_at_20_across_with_the_step_pair_density():
     """Issue 17, item 3 (max speed < 1e-3 sqrt(gH) at 20 x 20 x 40, t* = 2) with
     ``solver.pair_density: step``: 1.6e-14 sqrt(gH), at rest to rounding (a rounding
     bound, 1e-12).  The default, the mean pair density, gives 4.71e-3 (above)."""
-    sim = make_sim("case.dim=3", "case.kind=stratified", "resolution.nx=20",
-                   "solver.pair_density=step")
-    run_until(sim, 2.0)
-    speed = sim.max_speed / np.sqrt(sim.d.gravity * sim.width)
+    speed = rest_speed(3, 20, "solver.pair_density=step")
     print(f"\n3-D rest at 20 across, step pair density: {speed:.2e} sqrt(gH)")
     assert speed < 1e-12
 
@@ -63,9 +53,9 @@ def _drop(ratio: float, t_end: float):
 def test_static_drop_in_3d_laplace(ratio, measured):
     """A sphere R = H/4, sigma = 1 N/m, mu = 0.1 Pa s, at 30 across on spherical shells
     (the droplet's 3-D layout), at t = 0.2 s: the pressure jump against 2 sigma / R is
-    +0.92 % at ratio 1 and +1.41 % at ratio 10 (the issue's bound: 5 %).  Before the curvature
-    was carried to the interface (surface_tension.curvature) these were +5.5 % and
-    +9.1 %: at R = 7.5 dx the band of interface particles is one-sided.  Held to 1.5x
+    +0.92 % at ratio 1 and +1.41 % at ratio 10 (the issue's bound: 5 %).  Before the
+    curvature was carried to the interface (surface_tension.curvature) these were +5.5 %
+    and +9.1 %: at R = 7.5 dx the band of interface particles is one-sided.  Held to 1.5x
     the measured error."""
     lap = _drop(ratio, DROP_T)
     print(f"\n3-D drop, ratio {ratio}: jump {lap['jump_pa']:.4f} Pa against 2 sigma/R = "

@@ -11,7 +11,7 @@ import pytest
 
 from rti_taichi.analysis.interface import read_interface_ply
 from rti_taichi.config import load_config
-from tests.helpers import make_sim, run_until
+from tests.helpers import make_sim, rest_speed
 from tests.test_run_cli import rti
 
 TINY = ("resolution.nx=8",)
@@ -101,11 +101,7 @@ def test_rest_in_3d_is_the_rest_in_2d_at_the_same_resolution():
     7.28e-3, 20: 4.82e-3 / 4.71e-3, 30: 2.22e-3 / 2.32e-3 -- within 5 %, converging as
     about dx^2 in both; it lives at the density jump (ratio 1.0001: 1.3e-6), which a flat
     interface makes one-dimensional."""
-    speeds = []
-    for dim in (2, 3):
-        sim = make_sim(f"case.dim={dim}", "case.kind=stratified", "resolution.nx=12")
-        run_until(sim, 2.0)
-        speeds.append(sim.max_speed)
+    speeds = [rest_speed(dim, 12) for dim in (2, 3)]
     print(f"\nmax speed at t* = 2, 12 across: 2-D {speeds[0]:.3e}, 3-D {speeds[1]:.3e}")
     assert speeds[0] > 0 and abs(speeds[1] / speeds[0] - 1) < 0.05
 
@@ -115,10 +111,7 @@ def test_rest_in_3d_is_exact_with_the_step_pair_density():
     flat jump is exact in 3-D too, mirrors on all six faces included: at 12 across, t* = 2,
     the max speed is 4.5e-15 sqrt(gH) (the mean pair density: 1.1e-2).  A rounding
     bound, 1e-12."""
-    sim = make_sim("case.dim=3", "case.kind=stratified", "resolution.nx=12",
-                   "solver.pair_density=step")
-    run_until(sim, 2.0)
-    speed = sim.max_speed / np.sqrt(sim.d.gravity * sim.width)
+    speed = rest_speed(3, 12, "solver.pair_density=step")
     print(f"\n3-D rest, step pair density, 12 across: {speed:.2e} sqrt(gH)")
     assert speed < 1e-12
 

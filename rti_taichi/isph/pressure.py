@@ -301,7 +301,9 @@ def project_velocity(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: t
     written with the same pair density as the PPE:
     (grad p / rho)_i = a^{-1} sum_j 2 (p_j - p_i) / (rho_i + rho_j) grad W_ij / psi_j,
     which is the usual corrected gradient divided by rho_i inside one phase and keeps a
-    light particle next to a heavy one from feeling the heavy side's full gradient."""
+    light particle next to a heavy one from feeling the heavy side's full gradient.  With
+    ``at_step`` an unlike pair uses the pair density ``step`` instead (module
+    docstring)."""
     for i in range(st.n_fluid):
         g = ti.Vector.zero(ti.f64, st.dim)
         for k in range(st.n_nbr[i]):
