@@ -34,7 +34,7 @@ PACKAGE = "rti_taichi"
 LAYERS = ("config", "io", "linalg", "sph", "isph", "analysis", "render", "app")
 TAICHI_LAYERS = ("sph", "isph", "render")
 # modules of the Taichi layers that must stay importable without Taichi
-TAICHI_FREE = ("sph.twins",)
+TAICHI_FREE = ("sph.twins", "sph.colour_grid")
 # layers that never start Taichi, not even through a module of a Taichi layer
 NO_TAICHI = ("config", "io", "linalg", "analysis")
 # top-level modules outside the layers: the package marker, the entry point, this check

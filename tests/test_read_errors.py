@@ -64,7 +64,8 @@ DIAGNOSTICS_DAMAGE = {
     "truncated": _truncated,
     "header_only": lambda text: text.splitlines(keepends=True)[0],
     "empty": lambda text: "",
-    "no_column": lambda text: text.replace("mode_amplitude", "mode_amp", 1),
+    # both amplitudes (colour_mode_amplitude and the particle sum the fit falls back on)
+    "no_column": lambda text: text.replace("mode_amplitude", "mode_amp"),
 }
 
 

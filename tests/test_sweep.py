@@ -105,7 +105,7 @@ def test_the_table_uses_the_one_growth_fit():
     g = member_growth(info)
     assert math.isnan(g["n"]) and g["note"].startswith("no fit: 3 row(s) in the fit window")
     info.rows = [{k: v for k, v in r.items() if k != "mode_amplitude"} for r in rows]
-    assert "no mode_amplitude column" in member_growth(info)["note"]
+    assert "no colour_mode_amplitude (or mode_amplitude) column" in member_growth(info)["note"]
     bad = MemberInfo(member=Member("m", {}, None), cfg=None, cfg_error="case.bond: must be > 0")
     assert member_growth(bad)["note"] == "no fit: invalid configuration (case.bond: must be > 0)"
 

@@ -1,7 +1,9 @@
 """Growth-rate analysis of a run's diagnostics (``rti-taichi analyze RUN_DIR``).
 
 The linear stage is fitted on the interface's first Fourier mode (diagnostics column
-``mode_amplitude``).  A run starts from rest, so the inviscid linear solution is
+``colour_mode_amplitude``, from the smoothed colour: :mod:`rti_taichi.sph.colour_grid`;
+a run folder written before that column existed is fitted on ``mode_amplitude``, the sum
+over heavy particles, and analysis.json names the column it read).  A run starts from rest, so the inviscid linear solution is
 a(t) = a0 cosh(n t), not a pure exponential; fitting log a = log A + log cosh(n t) keeps
 the early part of the window usable instead of biasing n low.
 
@@ -52,10 +54,24 @@ from ..config import interface_wavevector, load_config
 FIT_MIN_POINTS = 5
 UPPER = 3.0                # default end of the window: a(t) = UPPER * a0
 KA_MAX = 0.5               # ... and never past k a = KA_MAX (beyond, the mode is nonlinear)
-AMPLITUDE_COLUMN = "mode_amplitude"
-# the diagnostics columns analyze and its plot use
-DIAGNOSTICS_COLUMNS = ("t_star", "t", AMPLITUDE_COLUMN)
-FIT_METHOD = f"a0 cosh(n t) on {AMPLITUDE_COLUMN}"
+AMPLITUDE_COLUMN = "colour_mode_amplitude"
+# the particle sum of the runs written before the colour's column (and still written):
+# read only where AMPLITUDE_COLUMN is absent
+LEGACY_AMPLITUDE_COLUMN = "mode_amplitude"
+# the diagnostics columns analyze and its plot use (and one of the two amplitudes)
+DIAGNOSTICS_COLUMNS = ("t_star", "t")
+
+
+def amplitude_column(rows: list[dict]) -> str | None:
+    """The amplitude column the fit reads in ``rows`` (None: neither is there)."""
+    for name in (AMPLITUDE_COLUMN, LEGACY_AMPLITUDE_COLUMN):
+        if rows and name in rows[0]:
+            return name
+    return None
+
+
+def fit_method(column: str | None = AMPLITUDE_COLUMN) -> str:
+    return f"a0 cosh(n t) on {column}"
 
 
 def window_rule(upper: float = UPPER) -> str:
@@ -129,13 +145,15 @@ def wavenumber(cfg) -> float:
 
 
 def fit_rows(cfg, rows: list[dict], upper: float = UPPER) -> dict:
-    """:func:`fit_growth` on a run's diagnostics rows (column ``mode_amplitude``)."""
+    """:func:`fit_growth` on a run's diagnostics rows (column :func:`amplitude_column`)."""
     if not rows:
         return _no_fit("no diagnostics rows", 0, math.nan)
-    if AMPLITUDE_COLUMN not in rows[0]:
-        return _no_fit(f"the diagnostics have no {AMPLITUDE_COLUMN} column", 0, math.nan)
+    column = amplitude_column(rows)
+    if column is None:
+        return _no_fit(f"the diagnostics have no {AMPLITUDE_COLUMN} (or "
+                       f"{LEGACY_AMPLITUDE_COLUMN}) column", 0, math.nan)
     t = np.array([float(r["t"]) for r in rows])
-    a = np.array([float(r[AMPLITUDE_COLUMN]) for r in rows])
+    a = np.array([float(r[column]) for r in rows])
     return fit_growth(t, a, wavenumber(cfg), upper)
 
 
@@ -232,7 +250,7 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
     unit = cfg.derived().time_unit
     n, visc = fit["n"], th["viscous"]
     out = {"k": th["k"], "time_unit": unit, "window_rule": window_rule(upper),
-           "method": FIT_METHOD, "fit": fit,
+           "method": fit_method(amplitude_column(rows)), "fit": fit,
            "n": n, "viscous": visc, "inviscid": th["inviscid"],
            "n_star": n * unit, "viscous_star": visc * unit,
            "inviscid_star": th["inviscid"] * unit,
@@ -242,7 +260,8 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
         out["theory_why"] = "a stable mode in linear theory (rate 0)"
     if initial_value:
         t = np.array([float(r["t"]) for r in rows]) if rows else np.zeros(0)
-        a = np.array([float(r.get(AMPLITUDE_COLUMN, math.nan)) for r in rows]) if rows \
+        column = amplitude_column(rows)
+        a = np.array([float(r.get(column, math.nan)) for r in rows]) if rows \
             else np.zeros(0)
         iv = compare_with_initial_value(cfg, t, a, fit, th["k"])
         out.update(initial_value_n=iv["n"], ratio_to_initial_value=iv["ratio"],
@@ -262,6 +281,9 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
     # column is missing; min_rows: see FIT_MIN_POINTS
     rows = output.read_csv(run_dir / "diagnostics.csv", required=DIAGNOSTICS_COLUMNS,
                            min_rows=FIT_MIN_POINTS)
+    if amplitude_column(rows) is None:
+        raise output.DataError(f"{run_dir / 'diagnostics.csv'}: no column {AMPLITUDE_COLUMN} "
+                               f"(or {LEGACY_AMPLITUDE_COLUMN}): not this program's table?")
     m = measure(cfg, rows, upper)
     result = {
         "run": str(run_dir), "window_rule": m["window_rule"],
@@ -276,7 +298,7 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
                                     + ("periodic in x" if cfg.case.sides == "periodic" else
                                        "free-slip side walls (their eigenmodes; the no-slip "
                                        "walls' drag is left out)")),
-        "fit": m["fit"],
+        "fit": m["fit"], "amplitude_column": amplitude_column(rows),
     }
     for key in ("fit", "theory", "initial_value"):
         if m[f"{key}_why"]:
@@ -294,7 +316,8 @@ def _plot(run_dir, rows, fit, th, unit, cfg):
     import matplotlib.pyplot as plt
 
     ts = np.array([r["t_star"] for r in rows])
-    a = np.array([r["mode_amplitude"] for r in rows])
+    column = amplitude_column(rows)
+    a = np.array([r[column] if column else math.nan for r in rows], dtype=float)
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
     ax.semilogy(ts, a, "o", ms=3, label="measured (first Fourier mode)")
     a0 = a[0]

@@ -210,145 +210,25 @@ def distance_to_polylines(points: np.ndarray, lines: list[np.ndarray]) -> np.nda
 # (rti_taichi.render.frame3d) and the interface_t<T>.ply files both call
 # interface_surface, so what is drawn is what is written.
 #
-# Method (NumPy + SciPy + scikit-image, vectorised):
-#
-# 1. Grid: nodes i * s_a along each axis a, s_a = L_a / round(refine L_a / dx) (the box's
-#    faces included; about dx/refine).
-# 2. Deposit: each phase's particles onto the 8 nodes of their grid cells with trilinear
-#    (cloud-in-cell) weights -- np.bincount, O(N).
-# 3. Walls: the node arrays are padded by the kernel's reach with their mirror images
-#    (reflection about the face nodes, whose plane is then counted twice: a particle and
-#    its mirror deposit the same weight on it), exactly the deposit of the particles'
-#    mirror images, the solver's ghosts; periodic sides are padded by wrapping.
-# 4. Smoothing: both deposits convolved with the quintic spline sampled on the grid
-#    (FFT, :func:`_convolve_valid`), C = sum W C_j / sum W -- eq. (12) of the seed paper at
-#    the nodes, with each particle spread over its cell's corners first.  Why not the
-#    exact pair sum of the 2-D code: in 3-D a node has ~110 particles within 3h, and the
-#    k-d tree's pair sums (as smoothed_colour_grid, walls left out) took 1.25 s (cells dx)
-#    and 7.1 s (cells dx/2) on the 65k-particle benchmark state; the deposit + FFT takes
-#    0.02 s and 0.1 s.  The deposit widens the kernel by the
-#    cell's trilinear spread, variance s^2/6 per axis against 7 h^2 / 15 of the spline
-#    itself: +9 % at s = h/2 (the files), +36 % at s = h (the frames); a flat interface
-#    between two lattice planes is still found exactly midway, and the cosine mode's area
-#    and tips within the lattice's dx/2 (tests/test_render3d.py).
-# 5. Surface: marching cubes (skimage.measure.marching_cubes, Lewiner et al. 2003) at
-#    C = 0.5, linear interpolation along the cell edges.
-
-SURFACE_EMPTY_FRACTION = 1e-3   # x 1/dx^3, the lattice value of sum W: below it a node is
-#                                 outside the fluid (no colour), as the renderer's pixels
-
-
-def grid_axes_3d(box, dx: float, refine: int = 2) -> tuple[np.ndarray, ...]:
-    """Node coordinates (1-D, m) along x, y, z of the 3-D sampling grid: spacing about
-    dx/refine, exactly L_a / round(refine L_a / dx) per axis, faces included."""
-    axes = []
-    for length in box:
-        m = max(2, int(round(refine * float(length) / dx)))
-        axes.append(np.linspace(0.0, float(length), m + 1))
-    return tuple(axes)
-
-
-def _deposit(coords, labels, n_labels: int, axes, periodic_axes):
-    """Cloud-in-cell counts of the particles of each label (0 .. n_labels-1) on the nodes
-    of ``axes``: shape (n_labels, n_x, n_y, n_z), the last node of a periodic axis left out
-    (it is node 0).  One np.bincount over label-offset node numbers: the scattered adds
-    are the cost (cache misses), so they are made once."""
-    shape, base, frac = [], [], []
-    for v, ax, per in zip(coords, axes, periodic_axes):
-        m = len(ax) - 1
-        f = np.asarray(v, np.float64) / (ax[1] - ax[0])
-        if per:
-            i0 = np.floor(f)
-            frac.append(f - i0)
-            base.append(i0.astype(np.int64) % m)
-            shape.append(m)
-        else:
-            i0 = np.clip(np.floor(f), 0, m - 1)
-            frac.append(np.clip(f - i0, 0.0, 1.0))
-            base.append(i0.astype(np.int64))
-            shape.append(m + 1)
-    n_nodes = shape[0] * shape[1] * shape[2]
-    # corner indices and weights per axis, (2, N), broadcast to the cell's 8 corners
-    # (2, 2, 2, N): the particles on the last axis, so NumPy's inner loops run along them
-    idx = np.asarray(labels, np.int64).reshape(1, 1, 1, -1)
-    w = np.ones((1, 1, 1, len(base[0])))
-    for a in range(3):
-        i = base[a][None, :] + np.array([[0], [1]])
-        if periodic_axes[a]:
-            i = i % shape[a]
-        expand = [None] * 3 + [slice(None)]
-        expand[a] = slice(None)
-        idx = idx * shape[a] + i[tuple(expand)]
-        w = w * np.stack([1.0 - frac[a], frac[a]])[tuple(expand)]
-    out = np.bincount(idx.ravel(), weights=w.ravel(), minlength=n_labels * n_nodes)
-    return out.reshape(n_labels, *shape)
-
-
-def _pad_images(fields, reach_nodes, periodic_axes):
-    """Pad the deposits (k, nx, ny, nz) by ``reach_nodes`` on each side of each axis
-    with the wall mirrors (or periodic copies): see step 3 above.  Axis by axis, so an
-    edge or a corner gets the mirror of a mirror, as the solver's ghosts."""
-    pad = fields
-    for a, (r, per) in enumerate(zip(reach_nodes, periodic_axes)):
-        widths = [(0, 0)] * 4
-        widths[a + 1] = (r, r)
-        n = pad.shape[a + 1]
-        pad = np.pad(pad, widths, mode="wrap" if per else "reflect")
-        if not per:
-            sl = [slice(None)] * 4
-            for face in (r, r + n - 1):       # a particle and its mirror share the face
-                sl[a + 1] = face
-                pad[tuple(sl)] *= 2.0
-    return pad
-
-
-def _convolve_valid(fields, kernel):
-    """The 'valid' part of the convolutions of each (P_x, P_y, P_z) row of ``fields`` with
-    ``kernel`` (K_x, K_y, K_z): shape (k, P - K + 1), by FFT.  A circular convolution of any
-    length L >= P equals the linear one on the valid part (the wrapped-around terms land
-    where the kernel is zero), so L is the next fast length of P rather than of P + K - 1
-    as in scipy.signal.fftconvolve: 1.4x fewer points at the frames' sizes."""
-    from scipy import fft
-
-    P = fields.shape[1:]
-    K = kernel.shape
-    L = [fft.next_fast_len(p, real=True) for p in P]
-    spec = fft.rfftn(fields, s=L, axes=(1, 2, 3)) * fft.rfftn(kernel, s=L)[None]
-    full = fft.irfftn(spec, s=L, axes=(1, 2, 3))
-    return full[:, K[0] - 1:P[0], K[1] - 1:P[1], K[2] - 1:P[2]]
+# Method: the smoothed colour on a grid of :mod:`rti_taichi.sph.colour_grid` (cloud-in-cell
+# deposit and an FFT convolution with the quintic spline, walls as mirrors; the
+# diagnostics' interface mode uses the same grid), then marching cubes
+# (skimage.measure.marching_cubes, Lewiner et al. 2003) at C = 0.5, linear interpolation
+# along the cell edges.
 
 
 def smoothed_colour_grid_3d(x, y, z, phase, box, dx: float, h: float,
                             periodic: bool = False, refine: int = 2):
     """(gx, gy, gz, C): grid axes (m) and the smoothed colour (0 light .. 1 heavy),
     ``C.shape == (len(gx), len(gy), len(gz))`` (indexed [i, j, k] = (x, y, z)); NaN at nodes
-    with no particle within the kernel's reach.
+    with no particle within the kernel's reach
+    (:func:`rti_taichi.sph.colour_grid.smoothed_colour_grid` in 3-D).
 
     ``box`` = (W, D, H) [m], walls at 0 and W, D, H (``periodic``: x and y periodic, the
     case's periodic sides); ``dx`` the particle spacing, ``h`` the smoothing length [m]."""
-    from ..sph.twins import SUPPORT, w_numpy
+    from ..sph.colour_grid import smoothed_colour_grid as grid
 
-    axes = grid_axes_3d(box, dx, refine)
-    per = (bool(periodic), bool(periodic), False)
-    heavy = (np.asarray(phase) != 0).astype(np.int64)
-    light_heavy = _deposit((x, y, z), heavy, 2, axes, per)
-    dep = np.stack([light_heavy[0] + light_heavy[1], light_heavy[1]])   # sum 1, sum C
-    spacing = [ax[1] - ax[0] for ax in axes]
-    reach = [int(math.ceil(SUPPORT * h / s)) for s in spacing]
-    offs = np.meshgrid(*[np.arange(-r, r + 1) * s for r, s in zip(reach, spacing)],
-                       indexing="ij")
-    kernel = w_numpy(np.sqrt(offs[0] ** 2 + offs[1] ** 2 + offs[2] ** 2), h, dim=3)
-    sums = _convolve_valid(_pad_images(dep, reach, per), kernel)
-    # a node's weight sums to ~1/dx^3 inside the fluid (the deposit counts particles per
-    # node, the sampled kernel integrates to ~1/s^3 per node); FFT round-off is ~1e-16 of
-    # the largest sum, far below the threshold
-    den, num = sums[0], sums[1]
-    inside = den > SURFACE_EMPTY_FRACTION / dx ** 3
-    col = np.full(den.shape, np.nan)
-    col[inside] = np.clip(num[inside] / den[inside], 0.0, 1.0)
-    for a in range(2):                        # periodic axes: node m is node 0 again
-        if per[a]:
-            col = np.concatenate([col, col.take([0], axis=a)], axis=a)
+    axes, col = grid((x, y, z), phase, box, dx, h, periodic, refine)
     return (*axes, col)
 
 

@@ -159,6 +159,13 @@ def _finite(v):
     return v if math.isfinite(v) else None
 
 
+def _amplitude(row: dict):
+    """The row's interface mode (m), the column the growth fit reads (None if absent)."""
+    from ..analysis.growth import AMPLITUDE_COLUMN, LEGACY_AMPLITUDE_COLUMN
+
+    return _finite(row.get(AMPLITUDE_COLUMN, row.get(LEGACY_AMPLITUDE_COLUMN)))
+
+
 class LiveView:
     """A run observer that serves the live page (see the module docstring).
 
@@ -229,9 +236,9 @@ class LiveView:
     # -------------------------------------------------------- observer (the run's thread)
     def frame(self, t_star, image, row, fraction, eta_s):
         """A diagnostics row: t_star (dimensionless), the RGB frame (uint8 (H, W, 3)) or
-        None, the row (mode_amplitude in m), fraction of t_end (0..1), eta_s (s) or None.
+        None, the row (the interface mode in m: :func:`_amplitude`), fraction of t_end (0..1), eta_s (s) or None.
         Keeps references only: this is the run's thread (see the module docstring)."""
-        a = _finite(row.get("mode_amplitude"))
+        a = _amplitude(row)
         with self._lock:
             if image is not None:
                 self._image = image
@@ -301,7 +308,7 @@ class LiveView:
                     t = _finite(r.get("t_star"))
                     if t is not None:
                         self._series_t.append(t)
-                        self._series_a.append(_finite(r.get("mode_amplitude")))
+                        self._series_a.append(_amplitude(r))
         except (OSError, ValueError, csv.Error):
             self._series_t, self._series_a = [], []
 

@@ -11,7 +11,13 @@ mode_amplitude |first Fourier mode| of the interface height (m), from the heavy 
           a_k = (2 / W) |sum_heavy e^{i k x_i}| dx^2.  Smooth and exact in the linear stage,
           where the particle-quantised tips are not (they move in steps of about dx).
           In 3-D the same projection over the box's horizontal section
-          (:func:`mode_amplitude_3d`).
+          (:func:`mode_amplitude_3d`).  Each heavy particle counts as dx^d, so the sum
+          drifts when shifting crowds particles (it reads 0.971 of the exact growth where
+          the interface itself grows at 0.990: :mod:`rti_taichi.sph.colour_grid`).
+colour_mode_amplitude  the same mode from the smoothed colour on a grid of cells dx
+          (:func:`rti_taichi.sph.colour_grid.colour_mode_amplitude`): the heavy volume
+          fraction integrated up each column, so it weighs volumes, not particles.  The
+          growth fit (:mod:`rti_taichi.analysis.growth`) reads this column.
 kinetic_energy  sum m |v|^2 / 2 (J per m of depth in 2-D, J in 3-D); potential_energy
           sum m g y
 max_speed (m/s); div_error max |div v| (1/s) over the fluid after the projection
@@ -25,9 +31,11 @@ import math
 
 import numpy as np
 
+from ..sph.colour_grid import colour_mode_amplitude
 from ..sph.twins import SUPPORT
 
 COLUMNS = ["t_star", "t", "dt", "steps", "y_spike", "y_bubble", "amplitude", "mode_amplitude",
+           "colour_mode_amplitude",
            "kinetic_energy", "potential_energy", "max_speed", "div_error",
            "ppe_iterations", "ppe_residual", "dt_limit"]
 
@@ -81,11 +89,15 @@ def row(sim, arrays: dict, div: np.ndarray) -> dict:
                                    itf.shape == "product")
     else:
         a_mode = mode_amplitude(arrays["x"], arrays["phase"], sim.width, sim.d.dx, itf.mode)
+    coords = [arrays[a] for a in "xyz"[:sim.dim]]
+    a_colour = colour_mode_amplitude(coords, arrays["phase"], sim.lengths, sim.d.dx, sim.h,
+                                     itf.mode, itf.shape == "product",
+                                     sim.cfg.case.sides == "periodic")
     m = sim.mass
     return {
         "t_star": sim.t_star, "t": sim.t, "dt": sim.last.dt, "steps": sim.step_count,
         "y_spike": y_spike, "y_bubble": y_bubble, "amplitude": 0.5 * (y_bubble - y_spike),
-        "mode_amplitude": a_mode,
+        "mode_amplitude": a_mode, "colour_mode_amplitude": a_colour,
         "kinetic_energy": float(0.5 * np.sum(m * speed2)),
         "potential_energy": float(np.sum(m * sim.d.gravity * height)),
         "max_speed": float(np.sqrt(speed2.max())),

@@ -100,7 +100,7 @@ def theory_curve(st: StudyRun, bo: np.ndarray):
 
 def member_result(md, bo_c: float) -> dict:
     b = md.cfg.case.bond
-    a = md.column("mode_amplitude")
+    a = md.amplitude()
     return {"member": md.name, "bond": math.inf if b is None else b,
             "status": md.status, "t_star_end": md.summary.get("t_star_end", math.nan),
             "unstable_in_theory": (b is None) or b > bo_c,
@@ -152,7 +152,7 @@ def _sections(st, data, res, bo_c, window, figs) -> list[str]:
             "inf (null)" if r["bond"] == math.inf else fmt(r["bond"]) for r in res)),
         members_section(st, data),
         f"## Amplitude\n\n![amplitude]({figs['amplitude'].name})\n\nDiagnostics "
-        "`mode_amplitude` (first Fourier mode of the interface) against t*; dashed: a0 "
+        "`colour_mode_amplitude` (first Fourier mode of the interface) against t*; dashed: a0 "
         "cosh(n t) with the viscous theory rate (stable modes: flat line at a0).",
         f"## Growth rate against the Bond number\n\n![growth]({figs['growth'].name})\n\n"
         + method_text(window) + " A stable or decaying mode gives n close to 0. Theory "
@@ -176,7 +176,7 @@ def _plot_amplitude(st, data, res) -> Path:
         if not md.rows:
             continue
         t = md.column("t_star")
-        a = md.column("mode_amplitude")
+        a = md.amplitude()
         ax.semilogy(t, a, color=col, label=f"Bo = {fmt(r['bond'])}")
         tt = np.linspace(0, t[-1], 200)
         n = r["n_star_viscous"]

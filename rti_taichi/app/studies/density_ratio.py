@@ -101,7 +101,7 @@ def stage_times(md: MemberData) -> list[tuple[str, float, str]]:
     if not md.rows:
         return []
     ts = md.column("t_star")
-    a = md.column("mode_amplitude")
+    a = md.amplitude()
     ys = md.column("y_spike")
     t_last = float(ts[-1])
     f1, f2 = STAGE_FALLBACK
@@ -323,7 +323,7 @@ def _plot_growth(st, data, res) -> Path:
     for md, col in zip(data, plotting.colors(len(data))):
         if not md.rows:
             continue
-        a = md.column("mode_amplitude")
+        a = md.amplitude()
         ax1.semilogy(md.column("t_star"), a / a[0], color=col, label=md.name)
     ax1.set_xlabel(plotting.T_STAR_LABEL)
     ax1.set_ylabel("mode amplitude / a0")

@@ -44,6 +44,13 @@ class MemberData:
     def column(self, key: str) -> np.ndarray:
         return np.array([float(r[key]) for r in self.rows]) if self.rows else np.zeros(0)
 
+    def amplitude(self) -> np.ndarray:
+        """The interface mode the growth fit reads (analysis.growth.amplitude_column)."""
+        from ...analysis.growth import amplitude_column
+
+        column = amplitude_column(self.rows)
+        return self.column(column) if column else np.full(len(self.rows), np.nan)
+
     def row_at(self, t: float) -> dict | None:
         for r in self.rows:
             if abs(float(r["t_star"]) - t) < 1e-6:
@@ -145,7 +152,7 @@ def tip_abscissae(cfg: Config) -> tuple[float, float]:
 # ============================================================ growth
 def growth(md: MemberData) -> dict:
     """Every growth number of the member (:func:`rti_taichi.analysis.growth.measure`: the
-    fit of ``mode_amplitude``, the linear theory, the comparison with the exact curve
+    fit of ``colour_mode_amplitude``, the linear theory, the comparison with the exact curve
     from rest), 1/s and per unit t* (``*_star``), plus ``points``, ``a0`` and the fit
     window in t* (``t_window_star``)."""
     from ...analysis.growth import measure

@@ -117,7 +117,7 @@ def fit_note(results: Iterable[dict]) -> str:
 
 
 def method_text(window_rule: str) -> str:
-    return (f"Measured: `analysis.growth.fit_growth` on diagnostics `mode_amplitude` "
+    return (f"Measured: `analysis.growth.fit_growth` on diagnostics `colour_mode_amplitude` "
             f"({window_rule}), as `rti-taichi analyze`.")
 
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ...analysis.growth import AMPLITUDE_COLUMN, measure
+from ...analysis.growth import AMPLITUDE_COLUMN, amplitude_column, measure
 from ...io import output
 from .members import Member, Sweep, _fmt_value, _read_json
 
@@ -128,10 +128,11 @@ def _amplitude_plot(ax, sw: Sweep, infos: list[MemberInfo]) -> None:
     cmap = matplotlib.colormaps["viridis"]
     for j, info in enumerate(infos):
         rows = info.rows
-        if not rows or AMPLITUDE_COLUMN not in rows[0]:
+        column = amplitude_column(rows)
+        if column is None:
             continue
         t = np.array([float(r["t_star"]) for r in rows])
-        a = np.array([float(r[AMPLITUDE_COLUMN]) for r in rows])
+        a = np.array([float(r[column]) for r in rows])
         if not (a[0] > 0):
             continue
         ax.plot(t, a / a[0], color=cmap(j / max(1, len(infos) - 1)),
