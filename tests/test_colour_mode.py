@@ -46,6 +46,7 @@ def test_colour_mode_is_the_lattice_mode_times_a_constant(periodic):
 
 @pytest.mark.parametrize("periodic", [True, False])
 def test_colour_mode_of_a_flat_interface_is_zero(periodic):
+    """(With the two tests around it, which fix the scale.)"""
     (x, z), dx = _lattice(60, 2)
     assert colour_mode_amplitude((x, z), (z > 1.0).astype(float), (1.0, 2.0), dx, dx,
                                  periodic=periodic) < 1e-14
@@ -55,19 +56,21 @@ def test_colour_mode_of_a_flat_interface_is_zero(periodic):
                                      dx, dx, 1, product, periodic) < 1e-14
 
 
-def test_crowded_particles_weigh_their_volume_not_their_number():
-    """Twice the particles in a quarter of the heavy bulk: the particle sum's mode jumps
-    from 0.0516 to 0.45 (m), the colour's does not move."""
+@pytest.mark.parametrize("band, colour_moves", [(0.1, 1e-3), (None, 1e-12)])
+def test_crowded_particles_weigh_their_volume_not_their_number(band, colour_moves):
+    """Twice the particles on the left half, heavy and light, within 0.1 H of the
+    interface (where shifting crowds them) or in the heavy bulk above 1.3 H: the particle
+    sum's mode grows by 1.97x and 8.7x, the colour's by 0.06 % and not at all."""
     (x, z), dx = _lattice(60, 2)
     phase = (z > 1.0 + 0.05 * np.cos(K * x)).astype(float)
     before = colour_mode_amplitude((x, z), phase, (1.0, 2.0), dx, dx, periodic=True)
-    more = (x < 0.5) & (z > 1.3)
+    more = (x < 0.5) & ((np.abs(z - 1.0) < band) if band else (z > 1.3))
     x2 = np.concatenate([x, x[more] + dx / 2])
     z2 = np.concatenate([z, z[more] + dx / 2])
     ph2 = np.concatenate([phase, phase[more]])
     after = colour_mode_amplitude((x2, z2), ph2, (1.0, 2.0), dx, dx, periodic=True)
-    assert after == pytest.approx(before, rel=1e-12)
-    assert mode_amplitude(x2, ph2, 1.0, dx) > 5 * mode_amplitude(x, phase, 1.0, dx)
+    assert after == pytest.approx(before, rel=colour_moves)
+    assert mode_amplitude(x2, ph2, 1.0, dx) > 1.9 * mode_amplitude(x, phase, 1.0, dx)
 
 
 @pytest.mark.parametrize("product", [True, False])
@@ -87,3 +90,16 @@ def test_colour_mode_3d_converges_to_the_lattice_mode(product):
         deficit[nx] = 1.0 - colour / mode_amplitude_3d(x, y, phase, 1.0, 1.0, dx, 1, product)
     assert 0.0 < deficit[32] < (0.03 if product else 0.015)
     assert deficit[24] / deficit[32] == pytest.approx((32 / 24) ** 2, rel=0.1)
+
+
+def test_the_fit_reads_one_estimator_for_the_whole_run():
+    """The colour's column where every row has it; the heavy-particle sum for a run begun
+    before the column existed (its first rows restored blank on resume) or written then."""
+    from rti_taichi.analysis.growth import amplitude_column
+
+    new = [{"t": 0.0, "mode_amplitude": 1.0, "colour_mode_amplitude": 0.9}] * 3
+    assert amplitude_column(new) == "colour_mode_amplitude"
+    resumed = [dict(new[0], colour_mode_amplitude="")] + new
+    assert amplitude_column(resumed) == "mode_amplitude"
+    assert amplitude_column([{"t": 0.0, "mode_amplitude": 1.0}]) == "mode_amplitude"
+    assert amplitude_column([{"t": 0.0}]) is None and amplitude_column([]) is None

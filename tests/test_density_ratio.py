@@ -4,7 +4,6 @@ Runs configs/rti_bo100_r{2,5,10,100}.yaml (Re 300, Bo 100) to t* = 5 or until th
 reaches the bottom wall, and ratio 2 at Bo = 20 (below the critical (2 pi)^2 = 39.5).
 """
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ import pytest
 from rti_taichi.io import checkpoint
 
 from rti_taichi.io import output
-from rti_taichi.analysis.growth import fit_growth
+from rti_taichi.analysis.growth import AMPLITUDE_COLUMN, fit_rows
 from rti_taichi.isph.cases import initial_state
 from rti_taichi.config import load_config
 from rti_taichi.isph.diagnostics import isolated_particles
@@ -43,9 +42,7 @@ def ratio_runs(tmp_path_factory):
 def _growth(run: Path) -> float:
     cfg = load_config(run / "config.yaml")
     rows = output.read_csv(run / "diagnostics.csv")
-    k = 2 * math.pi / cfg.case.width
-    fit = fit_growth([r["t"] for r in rows], [r["mode_amplitude"] for r in rows], k)
-    return fit["n"] * cfg.derived().time_unit
+    return fit_rows(cfg, rows)["n"] * cfg.derived().time_unit
 
 
 @pytest.mark.slow
@@ -87,7 +84,7 @@ def test_surface_tension_stabilises_short_waves(tmp_path):
     for bond in (20, 100):
         run = _run(tmp_path / f"bo{bond}", cfg, f"case.bond={bond}")
         rows = output.read_csv(run / "diagnostics.csv")
-        a = np.array([r["mode_amplitude"] for r in rows])
+        a = np.array([r[AMPLITUDE_COLUMN] for r in rows])
         amp[bond] = a
         print(f"\nBo = {bond}: a0 = {a[0]:.4f}, max a/a0 = {a.max() / a[0]:.3f}, "
               f"final a/a0 = {a[-1] / a[0]:.3f} at t* = {rows[-1]['t_star']:.2f}")

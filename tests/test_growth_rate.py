@@ -3,21 +3,22 @@
 A small perturbation (a0 = 0.01 H) at 60 x 120, in a box periodic in x (the set-up of the
 theory: with the benchmark's side walls a sine is not an eigenmode of the box -- it is
 mostly the modes of wavelength 2H and 2H/3 -- and the walls' no-slip layers add drag).
-The first Fourier mode of the interface is fitted with a0 cosh(n t) by ``rti-taichi
-analyze`` (window: a from a0 to min(3 a0, 0.5/k)) and compared with the same fit, on the
+The first Fourier mode of the interface (diagnostics ``colour_mode_amplitude``, from the
+smoothed colour) is fitted with a0 cosh(n t) by ``rti-taichi analyze`` (window: a from a0 to min(3 a0, 0.5/k)) and compared with the same fit, on the
 same rows, of the exact linear solution from rest (theory.interface_amplitude: transient
 included; the normal-mode rate itself is 5-8 % below such a fit even on the exact curve).
 
-Measured ratios, 60 x 120 / 100 x 200 (lattice layout, full viscous stress): 0.971 /
-0.988 (density ratio 1.8, Re 420, no tension), 0.994 / 1.002 (ratio 2, Re 300, Bo 100),
-0.989 / 1.002 (ratio 5); largest gap between the curves on the window 5.2 / 2.1 %,
-1.5 / 0.2 %, 2.0 / 0.3 % (the Bo 100 cases since the curvature is carried to the
-interface, surface_tension.curvature: before, 0.993 / 1.001 and 0.988 / 1.002).  The
-issue's 10 % is tightened to 5 % on the rate (every case is within 2.9 % at 60 and
-1.2 % at 100) and the curves must agree within 7.5 % (the worst
-case, 5.2 %, falls to 2.1 % at 100 x 200, about as dx^2).  Against Chandrasekhar's
-normal-mode rate the same runs read 1.022, 1.069, 1.048 -- the fit's start-up bias, not
-the solver.  With the viscous force div(mu grad v) alone (solver.viscous_stress:
+Measured ratios, 60 x 120 / 100 x 200 (lattice layout, full viscous stress): 0.989 /
+0.995 (density ratio 1.8, Re 420, no tension), 1.000 / 1.003 (ratio 2, Re 300, Bo 100),
+0.995 / 1.004 (ratio 5); largest gap between the curves on the window 2.8 / 1.2 %,
+0.7 / 0.5 %, 1.0 / 0.7 %.  The heavy-particle sum (diagnostics ``mode_amplitude``, which
+the fit read before) gives 0.971 / 0.988, 0.994 / 1.002, 0.989 / 1.002 on the same runs,
+gaps up to 5.2 %: each heavy particle counts as dx^2 there, and the shifting crowds them
+(without shifting the benchmark reads 0.989 on both columns).  The issue's 10 % is
+tightened to 5 % on the rate (every case is within 1.1 % at 60 and 0.6 % at 100) and the
+curves must agree within 7.5 % (the worst case, 2.8 %, falls to 1.2 % at 100 x 200).
+Against Chandrasekhar's normal-mode rate the same runs read 1.043, 1.076, 1.056 -- the
+fit's start-up bias, not the solver.  With the viscous force div(mu grad v) alone (solver.viscous_stress:
 laplacian, the earlier releases) the ratio-5 case read 1.010 / 1.016, moving away from 1
 with resolution (gap 2.5 % at 100 x 200).
 The benchmark case runs in the fast suite (about 6 s); the two Bo = 100 cases are slow.
@@ -53,21 +54,23 @@ def measured_ratio(tmp_path, config, t_end, sides="periodic"):
 
 def test_benchmark_linear_growth_matches_viscous_theory(tmp_path):
     ratio, a = measured_ratio(tmp_path, None, 2.5)
+    assert a["amplitude_column"] == "colour_mode_amplitude"
     assert abs(ratio - 1.0) <= 0.05, a
     assert a["max_curve_deviation"] <= 0.075, a
 
 
 def test_benchmark_with_side_walls_grows_as_the_free_slip_box(tmp_path):
     """The paper's box (no-slip side walls): the sine is 72 % the wavelength-2H mode and
-    26 % the 2H/3 one, so the fit reads only 0.941 of the k = 2 pi normal mode -- and 0.993
-    of the free-slip box's exact curve (curves within 1.8 %).  Same bounds as above; what
-    the reference leaves out, the walls' no-slip layers, grows as they are resolved (0.974
-    at 100 x 200) and is larger for slower modes (the Bo = 100 pair with walls: 0.953 /
-    0.963, at 100 x 200 0.907 / 0.933), which is why the other tests use the periodic box."""
+    26 % the 2H/3 one, so the fit reads only 0.960 of the k = 2 pi normal mode -- and 1.013
+    of the free-slip box's exact curve (curves within 3.0 %).  Same bounds as above; what
+    the reference leaves out, the walls' no-slip layers, shows as they are resolved (0.981
+    at 100 x 200, curves within 3.5 %) and is larger for slower modes (the Bo = 100 pair
+    with walls: BO100_WALLS), which is why the other tests use the periodic box."""
     ratio, a = measured_ratio(tmp_path, None, 2.5, sides="walls")
     assert abs(ratio - 1.0) <= 0.05, a
     assert a["max_curve_deviation"] <= 0.075, a
-    assert a["ratio_to_viscous"] < 0.96, a      # the plain normal-mode comparison would mislead
+    # the plain normal-mode comparison would mislead: 5.3 % below the like-for-like one
+    assert a["ratio_to_viscous"] < ratio - 0.04, a
 
 
 @pytest.mark.slow

@@ -60,7 +60,18 @@ def _truncated(text):
     return "".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2]
 
 
+def _not_a_number(text):
+    """The fitted amplitude of the third data row replaced by a word."""
+    lines = text.splitlines(keepends=True)
+    col = lines[0].rstrip("\n").split(",").index("colour_mode_amplitude")
+    fields = lines[3].split(",")
+    fields[col] = "oops"
+    lines[3] = ",".join(fields)
+    return "".join(lines)
+
+
 DIAGNOSTICS_DAMAGE = {
+    "amplitude_not_a_number": _not_a_number,
     "truncated": _truncated,
     "header_only": lambda text: text.splitlines(keepends=True)[0],
     "empty": lambda text: "",

@@ -34,7 +34,7 @@ def test_3d_benchmark_run_writes_video_surface_and_3d_snapshots(tmp_path):
     # bubble above it, by about the amplitude 0.2 (quantised to the lattice, dx = 1/8)
     z_spike, z_bubble = float(rows[0]["y_spike"]), float(rows[0]["y_bubble"])
     assert 1.0 - 0.2 - 1 / 8 <= z_spike < 1.0 < z_bubble <= 1.0 + 0.2 + 1 / 8
-    assert float(rows[0]["mode_amplitude"]) > 0
+    assert float(rows[0]["mode_amplitude"]) > 0 and float(rows[0]["colour_mode_amplitude"]) > 0
     snap = np.load(out / "snapshots" / "snapshot_t0.2.npz")
     assert {"x", "y", "z", "vx", "vy", "vz", "p", "phase"} <= set(snap.files)
     assert len(snap["z"]) == 1024 and 0 < snap["z"].min() and snap["z"].max() < 2.0

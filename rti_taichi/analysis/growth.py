@@ -2,9 +2,11 @@
 
 The linear stage is fitted on the interface's first Fourier mode (diagnostics column
 ``colour_mode_amplitude``, from the smoothed colour: :mod:`rti_taichi.sph.colour_grid`;
-a run folder written before that column existed is fitted on ``mode_amplitude``, the sum
-over heavy particles, and analysis.json names the column it read).  A run starts from rest, so the inviscid linear solution is
-a(t) = a0 cosh(n t), not a pure exponential; fitting log a = log A + log cosh(n t) keeps
+a run folder written, or begun, before that column existed is fitted on
+``mode_amplitude``, the sum over heavy particles; analysis.json names the column read).
+
+A run starts from rest, so the inviscid linear solution is a(t) = a0 cosh(n t), not a
+pure exponential; fitting log a = log A + log cosh(n t) keeps
 the early part of the window usable instead of biasing n low.
 
 Window rule: from t = 0 up to the first time a(t) exceeds ``upper`` * a0 (default 3),
@@ -63,10 +65,13 @@ DIAGNOSTICS_COLUMNS = ("t_star", "t")
 
 
 def amplitude_column(rows: list[dict]) -> str | None:
-    """The amplitude column the fit reads in ``rows`` (None: neither is there)."""
-    for name in (AMPLITUDE_COLUMN, LEGACY_AMPLITUDE_COLUMN):
-        if rows and name in rows[0]:
-            return name
+    """The amplitude column the fit reads in ``rows`` (None: neither is there).  The
+    colour's column only if no row has it blank: a run begun before the column existed
+    and resumed after keeps its first rows without it (one estimator for the whole fit)."""
+    if rows and AMPLITUDE_COLUMN in rows[0] and all(r[AMPLITUDE_COLUMN] != "" for r in rows):
+        return AMPLITUDE_COLUMN
+    if rows and LEGACY_AMPLITUDE_COLUMN in rows[0]:
+        return LEGACY_AMPLITUDE_COLUMN
     return None
 
 
@@ -281,9 +286,15 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
     # column is missing; min_rows: see FIT_MIN_POINTS
     rows = output.read_csv(run_dir / "diagnostics.csv", required=DIAGNOSTICS_COLUMNS,
                            min_rows=FIT_MIN_POINTS)
-    if amplitude_column(rows) is None:
-        raise output.DataError(f"{run_dir / 'diagnostics.csv'}: no column {AMPLITUDE_COLUMN} "
-                               f"(or {LEGACY_AMPLITUDE_COLUMN}): not this program's table?")
+    column = amplitude_column(rows)
+    path = run_dir / "diagnostics.csv"
+    if column is None:
+        raise output.DataError(f"{path}: no column {AMPLITUDE_COLUMN} (or "
+                               f"{LEGACY_AMPLITUDE_COLUMN}): not this program's table?")
+    for k, r in enumerate(rows, start=2):    # (read_csv checked only the required columns)
+        if not isinstance(r[column], float):
+            raise output.DataError(f"{path}: line {k}: {column} = {r[column]!r:.40} is not "
+                                   f"a number")
     m = measure(cfg, rows, upper)
     result = {
         "run": str(run_dir), "window_rule": m["window_rule"],

@@ -160,10 +160,12 @@ def _finite(v):
 
 
 def _amplitude(row: dict):
-    """The row's interface mode (m), the column the growth fit reads (None if absent)."""
+    """The row's interface mode (m): the column the growth fit reads, else (rows of a
+    run begun before it) the heavy-particle sum; None if neither is a number."""
     from ..analysis.growth import AMPLITUDE_COLUMN, LEGACY_AMPLITUDE_COLUMN
 
-    return _finite(row.get(AMPLITUDE_COLUMN, row.get(LEGACY_AMPLITUDE_COLUMN)))
+    a = _finite(row.get(AMPLITUDE_COLUMN))
+    return a if a is not None else _finite(row.get(LEGACY_AMPLITUDE_COLUMN))
 
 
 class LiveView:
@@ -236,8 +238,8 @@ class LiveView:
     # -------------------------------------------------------- observer (the run's thread)
     def frame(self, t_star, image, row, fraction, eta_s):
         """A diagnostics row: t_star (dimensionless), the RGB frame (uint8 (H, W, 3)) or
-        None, the row (the interface mode in m: :func:`_amplitude`), fraction of t_end (0..1), eta_s (s) or None.
-        Keeps references only: this is the run's thread (see the module docstring)."""
+        None, the row (the interface mode in m: :func:`_amplitude`), fraction of t_end
+        (0..1), eta_s (s) or None.  Keeps references only: this is the run's thread (see the module docstring)."""
         a = _amplitude(row)
         with self._lock:
             if image is not None:

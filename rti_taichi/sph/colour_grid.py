@@ -31,11 +31,12 @@ first Fourier mode of that integral is -eta's.  Unlike the sum over heavy partic
 ``mode_amplitude`` (each counted as dx^d) it does not depend on how many particles share a
 volume: C is a ratio of two kernel sums, so a cluster of particles weighs as much as the
 volume it fills.  That matters under shifting, which moves particles without moving the
-fluid (measured, periodic sine at 60 x 120, a0 = 0.01 H, against the exact initial-value
-curve: without shifting both estimators read 0.989; with the default shifting the particle
-sum reads 0.971 and this one 0.988, the 0.5 contour's Fourier mode 0.990).  The smoothing
-multiplies the mode by a constant (the kernel's and the deposit's transform at k: 0.5 % at
-k h = 2 pi/60), which no growth rate sees.
+fluid (measured, the benchmark's sine at 60 x 120, periodic, a0 = 0.01 H, against the
+exact initial-value curve: without shifting both estimators read 0.989-0.990; with the
+default shifting the particle sum reads 0.971 and this one 0.989, the Fourier mode of the
+0.5 contour 0.990).  The smoothing multiplies the mode by a constant (the kernel's and
+the deposit's transform at k: 0.4 % at k dx = 2 pi/60, tests/test_colour_mode.py), which
+no growth rate sees.
 """
 from __future__ import annotations
 

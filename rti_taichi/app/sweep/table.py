@@ -126,11 +126,13 @@ def _amplitude_plot(ax, sw: Sweep, infos: list[MemberInfo]) -> None:
     import matplotlib
 
     cmap = matplotlib.colormaps["viridis"]
+    shown = AMPLITUDE_COLUMN
     for j, info in enumerate(infos):
         rows = info.rows
         column = amplitude_column(rows)
         if column is None:
             continue
+        shown = column
         t = np.array([float(r["t_star"]) for r in rows])
         a = np.array([float(r[column]) for r in rows])
         if not (a[0] > 0):
@@ -139,7 +141,7 @@ def _amplitude_plot(ax, sw: Sweep, infos: list[MemberInfo]) -> None:
                 label=info.member.name if len(infos) <= 12 else None)
     ax.set_yscale("log")
     ax.set_xlabel("t* = t sqrt(g/H)")
-    ax.set_ylabel(f"{AMPLITUDE_COLUMN} / a0")
+    ax.set_ylabel(f"{shown} / a0")
     ax.set_title(f"sweep {sw.name}: amplitude")
     ax.legend(fontsize=7)
 
