@@ -19,8 +19,8 @@ tightened to 5 % on the rate (every case is within 1.1 % at 60 and 0.6 % at 100)
 curves must agree within 7.5 % (the worst case, 2.8 %, falls to 1.2 % at 100 x 200).
 Against Chandrasekhar's normal-mode rate the same runs read 1.043, 1.076, 1.056 -- the
 fit's start-up bias, not the solver.  With the viscous force div(mu grad v) alone (solver.viscous_stress:
-laplacian, the earlier releases) the ratio-5 case read 1.010 / 1.016, moving away from 1
-with resolution (gap 2.5 % at 100 x 200).
+laplacian, the earlier releases) the ratio-5 case reads 1.018 / 1.019, not converging
+to 1 with resolution (gaps 2.6 / 2.9 %; the full stress: 0.995 / 1.004).
 The benchmark case runs in the fast suite (about 6 s); the two Bo = 100 cases are slow.
 """
 import json
@@ -65,7 +65,7 @@ def test_benchmark_with_side_walls_grows_as_the_free_slip_box(tmp_path):
     of the free-slip box's exact curve (curves within 3.0 %).  Same bounds as above; what
     the reference leaves out, the walls' no-slip layers, shows as they are resolved (0.981
     at 100 x 200, curves within 3.5 %) and is larger for slower modes (the Bo = 100 pair
-    with walls: BO100_WALLS), which is why the other tests use the periodic box."""
+    with walls: 0.960 / 0.970, at 100 x 200 0.909 / 0.935), which is why the other tests use the periodic box."""
     ratio, a = measured_ratio(tmp_path, None, 2.5, sides="walls")
     assert abs(ratio - 1.0) <= 0.05, a
     assert a["max_curve_deviation"] <= 0.075, a
