@@ -86,40 +86,34 @@ SLAB = ("case.interface.shape=sin", "case.depth=0.13333333333333333",
 
 
 @pytest.mark.slow
-def test_linear_growth_in_3d_slab_matches_theory_without_shifting(tmp_path):
-    """The 2-D growth test's case (a0 = 0.01 H, k = 2 pi / H, 60 across, periodic) run by
-    the 3-D solver in a periodic slab 8 particles deep (60 x 8 x 120): the theory's rate
-    for k = |k| (theory_rates, the 2-D dispersion relation at |k|).  Without shifting
-    the fit is 0.989 of the same fit of the exact solution from rest, curves within
-    2.2 % (the 2-D test's bounds: 5 % and 7.5 %)."""
-    a = _growth(tmp_path, *SLAB, "solver.shifting=0")
-    print(f"\n3-D slab, no shifting: ratio {a['ratio_to_initial_value']:.3f}, "
+@pytest.mark.parametrize("shifting", ["off", "default"])
+def test_linear_growth_in_3d_slab(tmp_path, shifting):
+    """Issue 17, item 5: the 2-D growth test's case (a0 = 0.01 H, k = 2 pi / H, 60 across,
+    periodic) run by the 3-D solver in a periodic slab 8 particles deep (60 x 8 x 120),
+    against the theory's rate for k = |k| (theory_rates, the 2-D dispersion relation at
+    |k|), with the 2-D test's bounds (5 % on the rate, 7.5 % between the curves).  The fit
+    (analyze: the smoothed colour's mode) over the same fit of the exact solution from
+    rest: without shifting 0.990, curves within 2.6 % -- the 2-D run's numbers, as the
+    slab's flow is the 2-D flow; with the default shifting (C = 0.2) 0.964, within 6.7 %
+    (the 60 x 60 x 120 box, whose flow is this one, reads the same: README).  The shifting
+    costs 2.6 % in 3-D where in 2-D it costs 0.1 % (0.989): its displacement sums over ~4x
+    as many neighbours.  On the heavy-particle sum (mode_amplitude, fitted before) the
+    runs read 0.989 and 0.949."""
+    a = _growth(tmp_path, *SLAB, *(("solver.shifting=0",) if shifting == "off" else ()))
+    print(f"\n3-D slab, shifting {shifting}: ratio {a['ratio_to_initial_value']:.3f}, "
           f"gap {a['max_curve_deviation']:.3f}")
     assert abs(a["ratio_to_initial_value"] - 1) <= 0.05
     assert a["max_curve_deviation"] <= 0.075
 
 
 @pytest.mark.slow
-def test_linear_growth_in_3d_slab_with_the_default_shifting(tmp_path):
-    """The same with the default shifting (C = 0.2): 0.949 at 60 across and 0.950 at 80
-    (2-D at 60: 0.971), curves within 8.3 %: the shifting's displacement sums over ~4x
-    as many neighbours in 3-D and damps the growth by 4 % that resolution does not
-    remove -- the issue's 5 % is missed by 0.1 %.  Held to 1.5x the measured deviation."""
-    a = _growth(tmp_path, *SLAB)
-    print(f"\n3-D slab, default shifting: ratio {a['ratio_to_initial_value']:.3f}, "
-          f"gap {a['max_curve_deviation']:.3f}")
-    assert abs(a["ratio_to_initial_value"] - 1) <= 1.5 * 0.051
-    assert a["max_curve_deviation"] <= 1.5 * 0.083
-
-
-@pytest.mark.slow
 def test_linear_growth_of_the_3d_product_mode_at_24_across(tmp_path):
     """The product mode cos(2 pi x) cos(2 pi y) (|k| = 2 pi sqrt 2) at 24 x 24 x 48,
     periodic, a0 = 0.01 H on the dithered lattice (the plain lattice cannot show 0.24 dx):
-    0.696 of the exact initial-value curve (0.738 at 32 across): the mode has 17
-    particles per wavelength along the diagonal, where the 2-D method gives 0.787 (and
-    0.82 at 24 per wavelength, 0.976 at 60).  A regression bound, not the issue's 5 %."""
+    0.754 of the exact initial-value curve (0.819 at 32 across, 0.904 at 48): the mode
+    has 17 particles per wavelength along the diagonal.  A regression bound, not the
+    issue's 5 % (on the heavy-particle sum: 0.696, 0.738, 0.843)."""
     a = _growth(tmp_path, "case.interface.shape=product", "case.layout=dithered",
                 "case.interface.amplitude=0.01", "resolution.nx=24")
     print(f"\n3-D product mode at 24: ratio {a['ratio_to_initial_value']:.3f}")
-    assert abs(a["ratio_to_initial_value"] - 0.696) <= 0.05
+    assert abs(a["ratio_to_initial_value"] - 0.754) <= 0.05
