@@ -60,7 +60,7 @@ def test_colour_mode_of_a_flat_interface_is_zero(periodic):
 def test_crowded_particles_weigh_their_volume_not_their_number(band, colour_moves):
     """Twice the particles on the left half, heavy and light, within 0.1 H of the
     interface (where shifting crowds them) or in the heavy bulk above 1.3 H: the particle
-    sum's mode grows by 1.97x and 8.7x, the colour's by 0.06 % and not at all."""
+    sum's mode grows by 1.97x and 8.7x, the colour's moves by 0.06 % and not at all."""
     (x, z), dx = _lattice(60, 2)
     phase = (z > 1.0 + 0.05 * np.cos(K * x)).astype(float)
     before = colour_mode_amplitude((x, z), phase, (1.0, 2.0), dx, dx, periodic=True)

@@ -10,16 +10,16 @@ included; the normal-mode rate itself is 5-8 % below such a fit even on the exac
 
 Measured ratios, 60 x 120 / 100 x 200 (lattice layout, full viscous stress): 0.989 /
 0.995 (density ratio 1.8, Re 420, no tension), 1.000 / 1.003 (ratio 2, Re 300, Bo 100),
-0.995 / 1.004 (ratio 5); largest gap between the curves on the window 2.8 / 1.2 %,
+0.995 / 1.004 (ratio 5); largest gap between the curves on the window 2.8 / 1.1 %,
 0.7 / 0.5 %, 1.0 / 0.7 %.  The heavy-particle sum (diagnostics ``mode_amplitude``, which
 the fit read before) gives 0.971 / 0.988, 0.994 / 1.002, 0.989 / 1.002 on the same runs,
 gaps up to 5.2 %: each heavy particle counts as dx^2 there, and the shifting crowds them
-(without shifting the benchmark reads 0.989 on both columns).  The issue's 10 % is
+(without shifting the benchmark reads 0.990 and 0.989).  The issue's 10 % is
 tightened to 5 % on the rate (every case is within 1.1 % at 60 and 0.6 % at 100) and the
-curves must agree within 7.5 % (the worst case, 2.8 %, falls to 1.2 % at 100 x 200).
+curves must agree within 7.5 % (the worst case, 2.8 %, falls to 1.1 % at 100 x 200).
 Against Chandrasekhar's normal-mode rate the same runs read 1.043, 1.076, 1.056 -- the
 fit's start-up bias, not the solver.  With the viscous force div(mu grad v) alone (solver.viscous_stress:
-laplacian, the earlier releases) the ratio-5 case reads 1.018 / 1.019, not converging
+laplacian, the earlier releases) the ratio-5 case reads 1.017 / 1.018, not converging
 to 1 with resolution (gaps 2.6 / 2.9 %; the full stress: 0.995 / 1.004).
 The benchmark case runs in the fast suite (about 6 s); the two Bo = 100 cases are slow.
 """

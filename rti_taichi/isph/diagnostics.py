@@ -13,7 +13,8 @@ mode_amplitude |first Fourier mode| of the interface height (m), from the heavy 
           In 3-D the same projection over the box's horizontal section
           (:func:`mode_amplitude_3d`).  Each heavy particle counts as dx^d, so the sum
           drifts when shifting crowds particles (it reads 0.971 of the exact growth where
-          the interface itself grows at 0.990: :mod:`rti_taichi.sph.colour_grid`).
+          the next column reads 0.989 and the 0.5 contour 0.990:
+          :mod:`rti_taichi.sph.colour_grid`).
 colour_mode_amplitude  the same mode from the smoothed colour on a grid of cells dx
           (:func:`rti_taichi.sph.colour_grid.colour_mode_amplitude`): the heavy volume
           fraction integrated up each column, so it weighs volumes, not particles.  The
