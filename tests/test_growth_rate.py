@@ -4,9 +4,10 @@ A small perturbation (a0 = 0.01 H) at 60 x 120, in a box periodic in x (the set-
 theory: with the benchmark's side walls a sine is not an eigenmode of the box -- it is
 mostly the modes of wavelength 2H and 2H/3 -- and the walls' no-slip layers add drag).
 The first Fourier mode of the interface (diagnostics ``colour_mode_amplitude``, from the
-smoothed colour) is fitted with a0 cosh(n t) by ``rti-taichi analyze`` (window: a from a0 to min(3 a0, 0.5/k)) and compared with the same fit, on the
-same rows, of the exact linear solution from rest (theory.interface_amplitude: transient
-included; the normal-mode rate itself is 5-8 % below such a fit even on the exact curve).
+smoothed colour) is fitted with a0 cosh(n t) by ``rti-taichi analyze`` (window: a from
+a0 to min(3 a0, 0.5/k)) and compared with the same fit, on the same rows, of the exact
+linear solution from rest (theory.interface_amplitude: transient included; the
+normal-mode rate itself is 5-8 % below such a fit even on the exact curve).
 
 Measured ratios, 60 x 120 / 100 x 200 (lattice layout, full viscous stress): 0.989 /
 0.995 (density ratio 1.8, Re 420, no tension), 1.000 / 1.003 (ratio 2, Re 300, Bo 100),
@@ -18,9 +19,10 @@ gaps up to 5.2 %: each heavy particle counts as dx^2 there, and the shifting cro
 tightened to 5 % on the rate (every case is within 1.1 % at 60 and 0.6 % at 100) and the
 curves must agree within 7.5 % (the worst case, 2.8 %, falls to 1.1 % at 100 x 200).
 Against Chandrasekhar's normal-mode rate the same runs read 1.043, 1.076, 1.056 -- the
-fit's start-up bias, not the solver.  With the viscous force div(mu grad v) alone (solver.viscous_stress:
-laplacian, the earlier releases) the ratio-5 case reads 1.017 / 1.018, not converging
-to 1 with resolution (gaps 2.6 / 2.9 %; the full stress: 0.995 / 1.004).
+fit's start-up bias, not the solver.  With the viscous force div(mu grad v) alone
+(solver.viscous_stress: laplacian, the earlier releases) the ratio-5 case reads 1.017 /
+1.018, not converging to 1 with resolution (gaps 2.6 / 2.9 %; the full stress: 0.995 /
+1.004).
 The benchmark case runs in the fast suite (about 6 s); the two Bo = 100 cases are slow.
 """
 import json
@@ -65,7 +67,8 @@ def test_benchmark_with_side_walls_grows_as_the_free_slip_box(tmp_path):
     of the free-slip box's exact curve (curves within 3.0 %).  Same bounds as above; what
     the reference leaves out, the walls' no-slip layers, shows as they are resolved (0.981
     at 100 x 200, curves within 3.5 %) and is larger for slower modes (the Bo = 100 pair
-    with walls: 0.960 / 0.970, at 100 x 200 0.909 / 0.935), which is why the other tests use the periodic box."""
+    with walls: 0.960 / 0.970, at 100 x 200 0.909 / 0.935), which is why the other tests
+    use the periodic box."""
     ratio, a = measured_ratio(tmp_path, None, 2.5, sides="walls")
     assert abs(ratio - 1.0) <= 0.05, a
     assert a["max_curve_deviation"] <= 0.075, a

@@ -75,10 +75,6 @@ def amplitude_column(rows: list[dict]) -> str | None:
     return None
 
 
-def fit_method(column: str | None = AMPLITUDE_COLUMN) -> str:
-    return f"a0 cosh(n t) on {column}"
-
-
 def window_rule(upper: float = UPPER) -> str:
     """The fit window and model in words (analysis.json, study reports)."""
     return f"a from a0 to min({upper:g} a0, {KA_MAX:g}/k); model a0 cosh(n t)"
@@ -251,11 +247,12 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
     curve from rest (:func:`compare_with_initial_value`).  ``fit_why`` / ``theory_why`` /
     ``initial_value_why``: why a number is NaN."""
     fit = fit_rows(cfg, rows, upper)
+    column = amplitude_column(rows)
     th = theory_rates(cfg)
     unit = cfg.derived().time_unit
     n, visc = fit["n"], th["viscous"]
     out = {"k": th["k"], "time_unit": unit, "window_rule": window_rule(upper),
-           "method": fit_method(amplitude_column(rows)), "fit": fit,
+           "method": f"a0 cosh(n t) on {column}", "fit": fit,
            "n": n, "viscous": visc, "inviscid": th["inviscid"],
            "n_star": n * unit, "viscous_star": visc * unit,
            "inviscid_star": th["inviscid"] * unit,
@@ -265,7 +262,6 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
         out["theory_why"] = "a stable mode in linear theory (rate 0)"
     if initial_value:
         t = np.array([float(r["t"]) for r in rows]) if rows else np.zeros(0)
-        column = amplitude_column(rows)
         a = np.array([float(r.get(column, math.nan)) for r in rows]) if rows \
             else np.zeros(0)
         iv = compare_with_initial_value(cfg, t, a, fit, th["k"])
@@ -284,17 +280,15 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
     cfg = load_config(run_dir / "config.yaml")            # ConfigError if garbled
     # DataError (one line naming the file) if truncated, empty, header-only or a needed
     # column is missing; min_rows: see FIT_MIN_POINTS
-    rows = output.read_csv(run_dir / "diagnostics.csv", required=DIAGNOSTICS_COLUMNS,
-                           min_rows=FIT_MIN_POINTS)
-    column = amplitude_column(rows)
     path = run_dir / "diagnostics.csv"
+    rows = output.read_csv(path, required=DIAGNOSTICS_COLUMNS, min_rows=FIT_MIN_POINTS)
+    column = amplitude_column(rows)
     if column is None:
         raise output.DataError(f"{path}: no column {AMPLITUDE_COLUMN} (or "
                                f"{LEGACY_AMPLITUDE_COLUMN}): not this program's table?")
-    for k, r in enumerate(rows, start=2):    # (read_csv checked only the required columns)
-        if not isinstance(r[column], float):
-            raise output.DataError(f"{path}: line {k}: {column} = {r[column]!r:.40} is not "
-                                   f"a number")
+    # read again with the fitted column required: read_csv's own check of its numbers
+    rows = output.read_csv(path, required=DIAGNOSTICS_COLUMNS + (column,),
+                           min_rows=FIT_MIN_POINTS)
     m = measure(cfg, rows, upper)
     result = {
         "run": str(run_dir), "window_rule": m["window_rule"],
@@ -309,7 +303,7 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
                                     + ("periodic in x" if cfg.case.sides == "periodic" else
                                        "free-slip side walls (their eigenmodes; the no-slip "
                                        "walls' drag is left out)")),
-        "fit": m["fit"], "amplitude_column": amplitude_column(rows),
+        "fit": m["fit"], "amplitude_column": column,
     }
     for key in ("fit", "theory", "initial_value"):
         if m[f"{key}_why"]:

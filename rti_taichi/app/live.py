@@ -239,7 +239,8 @@ class LiveView:
     def frame(self, t_star, image, row, fraction, eta_s):
         """A diagnostics row: t_star (dimensionless), the RGB frame (uint8 (H, W, 3)) or
         None, the row (the interface mode in m: :func:`_amplitude`), fraction of t_end
-        (0..1), eta_s (s) or None.  Keeps references only: this is the run's thread (see the module docstring)."""
+        (0..1), eta_s (s) or None.  Keeps references only: this is the run's thread (see
+        the module docstring)."""
         a = _amplitude(row)
         with self._lock:
             if image is not None:

@@ -21,8 +21,8 @@ Method (vectorised; the dimension d = 2 or 3 is the number of coordinate arrays)
    on the 65k-particle benchmark state; the deposit + FFT takes 0.02 s and 0.1 s.  The
    deposit widens the kernel by the cell's linear spread, variance s^2/6 per axis against
    the spline's own 7 h^2 / 15 (3-D; 0.48 h^2 in 2-D): +9 % at s = h/2 (the 3-D files),
-   +36 % (2-D: +35 %) at s = h (the frames, the diagnostics); a flat interface between two lattice planes is still found
-   exactly midway (tests/test_render3d.py).
+   +36 % (2-D: +35 %) at s = h (the frames, the diagnostics); a flat interface between
+   two lattice planes is still found exactly midway (tests/test_render3d.py).
 
 The interface's mode (:func:`colour_mode_amplitude`, diagnostics column
 ``colour_mode_amplitude``): C is the heavy volume fraction, so its integral up a column is
