@@ -37,7 +37,7 @@ DEMO_CONFIG = {
     },
     "resolution": {"nx": 36},
     "time": {"t_end": 5.0},
-    "solver": {"stop_at_wall": True},
+    "solver": {"cfl": 0.4, "stop_at_wall": True},   # (cfl: as validated, demo.yaml)
     "output": {"every": 0.05, "snapshot_times": [], "checkpoint_every": 10.0,
                "frame_height": 480, "right_field": "pressure", "progress": True},
 }

@@ -129,7 +129,10 @@ class TimeConfig:
 @dataclass
 class SolverConfig:
     h_over_dx: float = 1.0         # smoothing length / particle spacing (support 3h)
-    cfl: float = 0.4               # dt <= cfl * h / u_max
+    # dt <= cfl * h / u_max.  1.0: on the benchmark the viscous limit then sets every
+    # step to t* = 4 (100x200 and 200x400) and the interface tips stay within 0.003 H
+    # of 0.4's (benchmarks/step_tips.py; issue 16); the other packaged cases keep 0.4
+    cfl: float = 1.0
     viscous_coeff: float = 0.25    # dt <= viscous_coeff * h^2 / nu_max (explicit limit: 0.52)
     viscous_substeps: int = 1      # up to this many explicit viscous sub-steps per step
                                    # (isph/timestep.py); 1: the viscous limit bounds dt

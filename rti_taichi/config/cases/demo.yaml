@@ -30,6 +30,8 @@ resolution:
 time:
   t_end: 5.0
 solver:
+  cfl: 0.4                   # validated at 0.4; the default 1.0 was studied on the
+                             # benchmark only (benchmarks/step_tips.py, README)
   stop_at_wall: true
 output:
   every: 0.05

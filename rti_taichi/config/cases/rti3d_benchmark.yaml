@@ -22,3 +22,6 @@ case:
   interface: {mean: 1.0, amplitude: 0.05, shape: product, mode: 1}
 resolution: {nx: 32}
 time: {t_end: 4.0}
+solver:
+  cfl: 0.4                   # validated at 0.4; the default 1.0 was studied on the
+                             # benchmark only (benchmarks/step_tips.py, README)

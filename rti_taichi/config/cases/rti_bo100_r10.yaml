@@ -14,3 +14,6 @@ case:
   interface: {mean: 1.0, amplitude: 0.05, shape: cos}
 resolution: {nx: 60}
 time: {t_end: 5.0}           # or until the spike tip is 2 dx above the bottom wall
+solver:
+  cfl: 0.4                   # validated at 0.4; the default 1.0 was studied on the
+                             # benchmark only (benchmarks/step_tips.py, README)

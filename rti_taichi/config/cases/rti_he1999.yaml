@@ -31,6 +31,8 @@ case:
 resolution: {nx: 128}
 time: {t_end: 4.98978}       # the last time of he1999.csv
 solver:
+  cfl: 0.4                   # validated at 0.4; the default 1.0 was studied on the
+                             # benchmark only (benchmarks/step_tips.py, README)
   stop_at_wall: true         # the spike ends about 0.26 H above the bottom wall
 output:
   every: 0.05

@@ -1,0 +1,147 @@
+"""How far the interface tips move when the time step grows (issue 16: "fewer steps").
+
+A script, not a test:
+
+    python benchmarks/step_tips.py --resolutions 100,200 --cfl 0.4,0.6,0.8,1.0 \
+        [--variant KEY=VALUE[,KEY=VALUE...] ...] [--set KEY=VALUE ...] [--work DIR]
+
+Runs the default case (the seed paper's benchmark) at each resolution and CFL number
+(``python -m rti_taichi run --no-render``, frames off: they do not change the solution),
+and each ``--variant`` (more keys on top of the last CFL number, e.g.
+``solver.viscous_coeff=0.4``), then reads the convergence study's measure from each run folder: the interface tips, the
+lowest and highest point of the 0.5 contour of the smoothed colour
+(:func:`rti_taichi.analysis.interface.tips`), at t* = 1, 2, 3, 4.  Prints, per resolution,
+each member's steps, the limits that set them, and the largest tip change against the
+first CFL number of the list (the reference; ``--set`` applies to every member), and writes
+benchmarks/results/<date>_step_tips.json.
+
+A run folder under ``--work`` whose summary says completed with the same configuration is
+reused, so a study can be extended without re-running what it has.  Criterion of issue 16
+(item 3): every tip within 0.003 H of the reference at every t* <= 4.  A change at the
+rounding level already moves the t* = 4 spike by about 0.004 H (README, "Speed"), so t* = 4
+is reported but read with that in mind.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+TIMES = (1.0, 2.0, 3.0, 4.0)
+CRITERION_H = 0.003     # issue 16, item 3 (H = 1 m in the benchmark)
+
+
+def run_folder(work: Path, nx: int, member: list[str]) -> Path:
+    """``r<nx>_<keys>``: the member's keys (and ``--set``'s), e.g. r100_cfl1_viscous_coeff0.4."""
+    tag = "_".join(k.replace("solver.", "").replace("=", "") for k in member)
+    return work / f"r{nx}_{tag}"
+
+
+def _solution_keys(cfg) -> dict:
+    """The configuration less the keys that do not change the solution (where the run
+    folder is, whether a progress line is printed): a folder made by the same command from
+    another place, or with ``--quiet``, is the same run."""
+    d = cfg.to_dict()
+    d["output"] = {k: v for k, v in d["output"].items() if k not in ("dir", "progress")}
+    return d
+
+
+def ensure_run(folder: Path, nx: int, t_end: float, keys: list[str]) -> dict:
+    """Run (or reuse: completed, same configuration) one member; its summary.json."""
+    from rti_taichi.config import load_config
+
+    overrides = [f"resolution.nx={nx}", f"time.t_end={t_end}", *keys]
+    summary = folder / "summary.json"
+    if summary.is_file() and (folder / "config.yaml").is_file():
+        s = json.loads(summary.read_text())
+        same = (_solution_keys(load_config(folder / "config.yaml"))
+                == _solution_keys(load_config(None, overrides)))
+        if same and s.get("status") == "completed":
+            return s
+    cmd = [sys.executable, "-m", "rti_taichi", "run", "--quiet", "--no-render", "-o",
+           str(folder)]
+    for s in overrides:
+        cmd += ["--set", s]
+    if folder.exists():
+        cmd.append("--overwrite")
+    print(f"  running nx={nx} {' '.join(keys)}", flush=True)
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise SystemExit(f"run {folder} failed ({res.returncode}):\n{res.stderr[-2000:]}")
+    return json.loads(summary.read_text())
+
+
+def interface_tips(folder: Path) -> dict:
+    from rti_taichi.analysis import interface
+    from rti_taichi.config import load_config
+
+    cfg = load_config(folder / "config.yaml")
+    out = {}
+    for t in TIMES:
+        lines = interface.load_or_extract(folder, t, cfg)
+        out[f"{t:g}"] = list(interface.tips(lines)) if lines else None
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolutions", default="100,200")
+    ap.add_argument("--cfl", default="0.4,0.6,0.8,1.0",
+                    help="comma list; the first is the reference")
+    ap.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE[,...]",
+                    help="a member with these keys on top of the last CFL number")
+    ap.add_argument("--t-end", type=float, default=4.0)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--work", type=Path, default=Path("step_tips_runs"))
+    ap.add_argument("--label", default="")
+    args = ap.parse_args()
+    nxs = [int(v) for v in args.resolutions.split(",")]
+    cfls = [float(v) for v in args.cfl.split(",")]
+    members = [[f"solver.cfl={c:g}"] for c in cfls]
+    members += [members[-1] + v.split(",") for v in args.variant]
+    args.work.mkdir(parents=True, exist_ok=True)
+    load = os.getloadavg()
+    result = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "t_end": args.t_end,
+              "sets": args.sets, "criterion_H": CRITERION_H, "load_average": load,
+              "reference_cfl": cfls[0], "runs": []}
+    for nx in nxs:
+        rows = []
+        for member in members:
+            folder = run_folder(args.work, nx, member + args.sets)
+            t0 = time.perf_counter()
+            s = ensure_run(folder, nx, args.t_end, member + args.sets)
+            rows.append({"nx": nx, "member": member, "steps": s.get("steps"),
+                         "dt_limits": s.get("dt_limits"), "wall_s": s.get("wall_s"),
+                         "ppe_iterations_mean": s.get("ppe_iterations_mean"),
+                         "tips": interface_tips(folder), "folder": str(folder),
+                         "this_call_s": round(time.perf_counter() - t0, 1)})
+        ref = rows[0]["tips"]
+        print(f"nx={nx} (reference cfl {cfls[0]:g}): the largest change of the interface tips "
+              f"(spike, bubble), in H")
+        for r in rows:
+            diffs = {t: max(abs(a - b) for a, b in zip(r["tips"][t], ref[t])) for t in ref}
+            r["max_change_H"] = diffs
+            worst3 = max(v for t, v in diffs.items() if float(t) <= 3)
+            r["max_change_t_le_3_H"] = worst3
+            r["max_change_t_le_4_H"] = max(diffs.values())
+            lims = ", ".join(f"{k} {v}" for k, v in (r["dt_limits"] or {}).items())
+            print(f"  {' '.join(k.replace('solver.', '') for k in r['member'])}: steps "
+                  f"{r['steps']} ({lims}); change at t* "
+                  + " ".join(f"{t}: {v:.4f}" for t, v in diffs.items())
+                  + f"; within {CRITERION_H} H at t* <= 4: {r['max_change_t_le_4_H'] < CRITERION_H}")
+        result["runs"] += rows
+    name = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S") + "_step_tips" + (
+        f"_{args.label}" if args.label else "") + ".json"
+    path = HERE / "results" / name
+    path.write_text(json.dumps(result, indent=1))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
