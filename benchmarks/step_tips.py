@@ -12,14 +12,16 @@ and each ``--variant`` (more keys on top of the last CFL number, e.g.
 lowest and highest point of the 0.5 contour of the smoothed colour
 (:func:`rti_taichi.analysis.interface.tips`), at t* = 1, 2, 3, 4.  Prints, per resolution,
 each member's steps, the limits that set them, and the largest tip change against the
-first CFL number of the list (the reference; ``--set`` applies to every member), and writes
+first CFL number of the list (the reference; ``--set`` applies to every member), in units
+of H (the box width), and writes
 benchmarks/results/<date>_step_tips.json.
 
 A run folder under ``--work`` whose summary says completed with the same configuration is
-reused, so a study can be extended without re-running what it has.  Criterion of issue 16
+reused, so a study can be extended without re-running what it has (the configuration,
+not the code: after a change to the solver, use a new ``--work``).  Criterion of issue 16
 (item 3): every tip within 0.003 H of the reference at every t* <= 4.  A change at the
-rounding level already moves the t* = 4 spike by about 0.004 H (README, "Speed"), so t* = 4
-is reported but read with that in mind.
+rounding level already moves the t* = 4 spike by about 0.004 H (README, "Performance"),
+so t* = 4 is reported but read with that in mind.
 """
 from __future__ import annotations
 
@@ -33,7 +35,6 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-TIMES = (1.0, 2.0, 3.0, 4.0)
 CRITERION_H = 0.003     # issue 16, item 3 (H = 1 m in the benchmark)
 
 
@@ -77,15 +78,18 @@ def ensure_run(folder: Path, nx: int, t_end: float, keys: list[str]) -> dict:
     return json.loads(summary.read_text())
 
 
-def interface_tips(folder: Path) -> dict:
+def interface_tips(folder: Path, t_end: float) -> dict:
+    """{t*: [spike, bubble] in H} at every whole t* in [1, t_end]."""
     from rti_taichi.analysis import interface
     from rti_taichi.config import load_config
 
     cfg = load_config(folder / "config.yaml")
     out = {}
-    for t in TIMES:
-        lines = interface.load_or_extract(folder, t, cfg)
-        out[f"{t:g}"] = list(interface.tips(lines)) if lines else None
+    for t in range(1, int(t_end + 1e-9) + 1):
+        lines = interface.load_or_extract(folder, float(t), cfg)
+        if not lines:
+            raise SystemExit(f"{folder}: no interface at t* = {t} (no snapshot there?)")
+        out[f"{t:g}"] = [v / cfg.case.width for v in interface.tips(lines)]
     return out
 
 
@@ -119,7 +123,7 @@ def main() -> None:
             rows.append({"nx": nx, "member": member, "steps": s.get("steps"),
                          "dt_limits": s.get("dt_limits"), "wall_s": s.get("wall_s"),
                          "ppe_iterations_mean": s.get("ppe_iterations_mean"),
-                         "tips": interface_tips(folder), "folder": str(folder),
+                         "tips": interface_tips(folder, args.t_end), "folder": str(folder),
                          "this_call_s": round(time.perf_counter() - t0, 1)})
         ref = rows[0]["tips"]
         print(f"nx={nx} (reference cfl {cfls[0]:g}): the largest change of the interface tips "
@@ -127,9 +131,10 @@ def main() -> None:
         for r in rows:
             diffs = {t: max(abs(a - b) for a, b in zip(r["tips"][t], ref[t])) for t in ref}
             r["max_change_H"] = diffs
-            worst3 = max(v for t, v in diffs.items() if float(t) <= 3)
-            r["max_change_t_le_3_H"] = worst3
-            r["max_change_t_le_4_H"] = max(diffs.values())
+            r["max_change_t_le_3_H"] = max((v for t, v in diffs.items() if float(t) <= 3),
+                                           default=0.0)
+            r["max_change_t_le_4_H"] = max((v for t, v in diffs.items() if float(t) <= 4),
+                                           default=0.0)
             lims = ", ".join(f"{k} {v}" for k, v in (r["dt_limits"] or {}).items())
             print(f"  {' '.join(k.replace('solver.', '') for k in r['member'])}: steps "
                   f"{r['steps']} ({lims}); change at t* "

@@ -66,7 +66,8 @@ LAYOUTS_OF_KIND: dict[str, tuple[str, ...]] = {
 KIND_DEFAULTS: dict[str, dict[str, typing.Any]] = {
     "droplet": {"case.gravity": 0.0, "case.height": 1.0, "case.sigma": 1.0,
                 "case.viscosity": 0.1, "case.viscosity_ratio": 1.0,
-                "case.density_ratio": 1.0, "time.t_end": 1.0},
+                "case.density_ratio": 1.0, "time.t_end": 1.0,
+                "solver.cfl": 0.4},     # as validated (the benchmark's 1.0: README)
 }
 KIND_DEFAULTS_UNLESS = {"case.sigma": "case.bond", "case.viscosity": "case.reynolds"}
 

@@ -15,7 +15,8 @@ in seconds; ``h`` is the smoothing length (m).
 
 Viscous sub-steps.  The explicit viscous limit (~0.52 h^2 / nu for this Laplacian, used
 at 0.25) is a stability bound of the diffusion alone; at 100x200 it set 210 of the 739
-steps of the benchmark and at 200x400 1557 of 2020, each a full projection step.  A step
+steps of the benchmark and at 200x400 1557 of 2020 with CFL 0.4 (with the default 1.0:
+nearly all of them), each a full projection step.  A step
 longer than that limit advances the pairwise viscous Laplacian instead in k equal
 explicit sub-steps of dt/k (forward Euler, each at most the viscous limit, so stable), on
 the neighbour list and kernel values of the step, before the projection: the same
