@@ -90,3 +90,26 @@ def test_a_layout_of_another_kind_is_refused(kind, layout):
     assert f"{layout} is a layout of the {' and '.join(owners)} case, not of kind {kind}" in msg
     assert f"one of auto, {', '.join(LAYOUTS_OF_KIND[kind])}" in msg
 
+
+
+# The CFL number of each packaged case: the value it was validated at.  The benchmark's
+# (the schema default) comes from benchmarks/step_tips.py (README, "Fewer steps"); the
+# other cases were validated at 0.4 and keep it until they are studied the same way.
+STUDIED_CFL = {"benchmark": 1.0}
+VALIDATED_CFL = 0.4
+
+
+def test_each_packaged_case_runs_at_the_cfl_number_it_was_validated_at():
+    from rti_taichi.app.demo import demo_config
+    from rti_taichi.config import packaged
+
+    assert load_config().solver.cfl == STUDIED_CFL["benchmark"]
+    names = packaged.names()
+    assert "benchmark" in names and len(names) >= 7
+    for name in names:
+        cfg = load_config(packaged.path(name))
+        assert cfg.solver.cfl == STUDIED_CFL.get(name, VALIDATED_CFL), name
+    assert demo_config().solver.cfl == VALIDATED_CFL
+    # the static drop's kind defaults (validated set-up), unless the user sets the key
+    assert load_config(overrides=["case.kind=droplet"]).solver.cfl == VALIDATED_CFL
+    assert load_config(overrides=["case.kind=droplet", "solver.cfl=0.9"]).solver.cfl == 0.9
