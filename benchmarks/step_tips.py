@@ -4,24 +4,27 @@ A script, not a test:
 
     python benchmarks/step_tips.py --resolutions 100,200 --cfl 0.4,0.6,0.8,1.0 \
         [--variant KEY=VALUE[,KEY=VALUE...] ...] [--set KEY=VALUE ...] [--work DIR]
+        [--t-end 4] [--label NAME]
 
 Runs the default case (the seed paper's benchmark) at each resolution and CFL number
-(``python -m rti_taichi run --no-render``, frames off: they do not change the solution),
-and each ``--variant`` (more keys on top of the last CFL number, e.g.
-``solver.viscous_coeff=0.4``), then reads the convergence study's measure from each run folder: the interface tips, the
-lowest and highest point of the 0.5 contour of the smoothed colour
-(:func:`rti_taichi.analysis.interface.tips`), at t* = 1, 2, 3, 4.  Prints, per resolution,
-each member's steps, the limits that set them, and the largest tip change against the
-first CFL number of the list (the reference; ``--set`` applies to every member), in units
-of H (the box width), and writes
-benchmarks/results/<date>_step_tips.json.
+(``python -m rti_taichi run --no-render``: frames do not change the solution) and each
+``--variant`` (more keys on top of the last CFL number, e.g. ``solver.viscous_coeff=0.4``);
+``--set`` applies to every member.  From each run folder it reads the convergence study's
+measure: the interface tips, the lowest and highest point of the 0.5 contour of the
+smoothed colour (:func:`rti_taichi.analysis.interface.tips`), at every whole t* up to
+``--t-end``.  Prints, per resolution, each member's steps, the limits that set them and the
+largest tip change against the first CFL number of the list (the reference), in units of H
+(the box width), and writes benchmarks/results/<date>_step_tips[_NAME].json.
 
-A run folder under ``--work`` whose summary says completed with the same configuration is
-reused, so a study can be extended without re-running what it has (the configuration,
-not the code: after a change to the solver, use a new ``--work``).  Criterion of issue 16
-(item 3): every tip within 0.003 H of the reference at every t* <= 4.  A change at the
-rounding level already moves the t* = 4 spike by about 0.004 H (README, "Performance"),
-so t* = 4 is reported but read with that in mind.
+A run folder under ``--work`` that holds a completed run of the same configuration is
+reused (the sweeps' rule: :func:`rti_taichi.app.sweep.members.member_state`), so a study
+can be extended without re-running what it has; one of another configuration is never
+replaced.  The rule compares configurations, not code: after a change to the solver, use a
+new ``--work``.
+
+Criterion of issue 16 (item 3): every tip within 0.003 H of the reference at every t* <= 4.
+A change at the rounding level already moves the t* = 4 spike by about 0.004 H (README,
+"Performance"), so t* = 4 is reported but read with that in mind.
 """
 from __future__ import annotations
 
@@ -44,38 +47,32 @@ def run_folder(work: Path, nx: int, member: list[str]) -> Path:
     return work / f"r{nx}_{tag}"
 
 
-def _solution_keys(cfg) -> dict:
-    """The configuration less the keys that do not change the solution (where the run
-    folder is, whether a progress line is printed): a folder made by the same command from
-    another place, or with ``--quiet``, is the same run."""
-    d = cfg.to_dict()
-    d["output"] = {k: v for k, v in d["output"].items() if k not in ("dir", "progress")}
-    return d
-
-
 def ensure_run(folder: Path, nx: int, t_end: float, keys: list[str]) -> dict:
-    """Run (or reuse: completed, same configuration) one member; its summary.json."""
+    """Run one member, or reuse its folder by the sweeps' rule
+    (:func:`rti_taichi.app.sweep.members.member_state`): a completed run of the same
+    configuration (up to cosmetic keys) is reused, an interrupted one resumed; a folder
+    holding a run of another configuration is never replaced (SystemExit naming the
+    difference).  Returns the run's summary.json."""
+    from rti_taichi.app.sweep.members import member_state
     from rti_taichi.config import load_config
 
     overrides = [f"resolution.nx={nx}", f"time.t_end={t_end}", *keys]
-    summary = folder / "summary.json"
-    if summary.is_file() and (folder / "config.yaml").is_file():
-        s = json.loads(summary.read_text())
-        same = (_solution_keys(load_config(folder / "config.yaml"))
-                == _solution_keys(load_config(None, overrides)))
-        if same and s.get("status") == "completed":
-            return s
-    cmd = [sys.executable, "-m", "rti_taichi", "run", "--quiet", "--no-render", "-o",
-           str(folder)]
-    for s in overrides:
-        cmd += ["--set", s]
-    if folder.exists():
-        cmd.append("--overwrite")
-    print(f"  running nx={nx} {' '.join(keys)}", flush=True)
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise SystemExit(f"run {folder} failed ({res.returncode}):\n{res.stderr[-2000:]}")
-    return json.loads(summary.read_text())
+    state, why = member_state(folder, load_config(None, overrides).to_dict())
+    if state == "conflict":
+        raise SystemExit(f"{folder}: {why}")
+    if state != "done":
+        cmd = [sys.executable, "-m", "rti_taichi", "run", "--quiet", "--no-render"]
+        if state == "resume":
+            cmd += ["--resume", str(folder)]
+        else:
+            cmd += ["-o", str(folder)] + [a for o in overrides for a in ("--set", o)]
+            if folder.exists():     # (a run of this configuration that did not finish)
+                cmd.append("--overwrite")
+        print(f"  running nx={nx} {' '.join(keys)} ({why})", flush=True)
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise SystemExit(f"run {folder} failed ({res.returncode}):\n{res.stderr[-2000:]}")
+    return json.loads((folder / "summary.json").read_text())
 
 
 def interface_tips(folder: Path, t_end: float) -> dict:
@@ -131,15 +128,13 @@ def main() -> None:
         for r in rows:
             diffs = {t: max(abs(a - b) for a, b in zip(r["tips"][t], ref[t])) for t in ref}
             r["max_change_H"] = diffs
-            r["max_change_t_le_3_H"] = max((v for t, v in diffs.items() if float(t) <= 3),
-                                           default=0.0)
-            r["max_change_t_le_4_H"] = max((v for t, v in diffs.items() if float(t) <= 4),
-                                           default=0.0)
+            r["within_criterion"] = max(
+                (v for t, v in diffs.items() if float(t) <= 4), default=0.0) < CRITERION_H
             lims = ", ".join(f"{k} {v}" for k, v in (r["dt_limits"] or {}).items())
             print(f"  {' '.join(k.replace('solver.', '') for k in r['member'])}: steps "
                   f"{r['steps']} ({lims}); change at t* "
                   + " ".join(f"{t}: {v:.4f}" for t, v in diffs.items())
-                  + f"; within {CRITERION_H} H at t* <= 4: {r['max_change_t_le_4_H'] < CRITERION_H}")
+                  + f"; within {CRITERION_H} H at t* <= 4: {r['within_criterion']}")
         result["runs"] += rows
     name = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S") + "_step_tips" + (
         f"_{args.label}" if args.label else "") + ".json"

@@ -91,7 +91,6 @@ def test_a_layout_of_another_kind_is_refused(kind, layout):
     assert f"one of auto, {', '.join(LAYOUTS_OF_KIND[kind])}" in msg
 
 
-
 # The CFL number of each packaged case: the value it was validated at.  The benchmark's
 # (the schema default) comes from benchmarks/step_tips.py (README, "Fewer steps"); the
 # other cases were validated at 0.4 and keep it until they are studied the same way.
