@@ -279,20 +279,33 @@ def cmd_analyze(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+# Each command's parser builder, in the order of ``rti-taichi --help``.  Some import
+# their command's module (studies: the sweep machinery, SciPy's integrators; figures:
+# the plotting), which costs ~0.5 s of a run's start-up, so a command line that names
+# its command gets that command's parser alone (see build_parser).
+COMMANDS = {"run": _add_run, "cases": _add_cases, "analyze": _add_analyze,
+            "sweep": _add_sweep, "render": _add_render, "figure": _add_figure,
+            "demo": _add_demo, "study": _add_study, "peer": _add_peer,
+            "compare": _add_compare}
+
+
+def _command_of(argv: list[str]) -> str | None:
+    """The command that ``argv`` names: its first word that is not an option (the top
+    level's options, --help and --version, take no value)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser for ``argv`` (default: this process's arguments): with every command
+    when ``argv`` names none or an unknown one (help, usage errors, the list of choices),
+    else with the named command's alone -- the result of parsing ``argv`` is the same."""
     parser = _MainParser(prog="rti-taichi", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"rti-taichi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    _add_run(sub)
-    _add_cases(sub)
-    _add_analyze(sub)
-    _add_sweep(sub)
-    _add_render(sub)
-    _add_figure(sub)
-    _add_demo(sub)
-    _add_study(sub)
-    _add_peer(sub)
-    _add_compare(sub)
+    named = _command_of(sys.argv[1:] if argv is None else argv)
+    for name, add in COMMANDS.items():
+        if named not in COMMANDS or name == named:
+            add(sub)
     return parser
 
 
@@ -301,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
     from ..io.output import DataError
     from ..io.runfolder import RunFolderError
 
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     handler = {"run": cmd_run, "cases": cmd_cases, "analyze": cmd_analyze, "sweep": cmd_sweep,
                "render": cmd_render, "figure": cmd_figure,
                "demo": cmd_demo, "study": cmd_study, "peer": cmd_peer,

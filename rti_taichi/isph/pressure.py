@@ -95,8 +95,8 @@ def _assemble(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64, 
     in the same loop as sum_ab a_ab G_ab with G = sum_j (v*_j - v*_i) (x) grad W_ij /
     psi_j, so that each pair's kernel derivative is evaluated once."""
     n = st.n_fluid
-    ti.loop_config(serialize=True)  # a prefix sum: serial, O(n)
-    for i in range(n + 1):
+    ti.loop_config(serialize=True)  # a prefix sum: serial, O(n) (over st.n_serial: particles.py)
+    for i in range(st.n_serial[None] + 1):
         if i == 0:
             indptr[0] = 0
         else:
@@ -158,7 +158,7 @@ def _assemble(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64, 
 @ti.kernel
 def _set_pressure(st: ti.template(), p: ti.types.ndarray()):
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         st.p[i] = p[i]
 
 

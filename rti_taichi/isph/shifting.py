@@ -65,7 +65,7 @@ def apply_shift(st: ti.template(), margin: ti.f64, periodic: ti.i32):
     horizontal axes are not walls when ``periodic``)."""
     box = st.box[None]
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         st.v[i] += st.shift_dv[i]
         x = st.x[i] + st.shift[i]
         for a in ti.static(range(st.dim)):

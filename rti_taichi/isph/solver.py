@@ -47,7 +47,7 @@ class Diverged(RuntimeError):
 def predict_positions(st: ti.template(), dt: ti.f64):
     """Keep level n and move to r* = r^n + v^n dt, eq. (15)."""
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         st.x_old[i] = st.x[i]
         st.v_old[i] = st.v[i]
         st.x[i] = st.x[i] + st.v[i] * dt
@@ -57,7 +57,7 @@ def predict_positions(st: ti.template(), dt: ti.f64):
 def advect(st: ti.template(), dt: ti.f64):
     """r^{n+1} = r^n + (v^n + v^{n+1}) dt / 2, eq. (20)."""
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         st.x[i] = st.x_old[i] + 0.5 * (st.v_old[i] + st.v[i]) * dt
 
 
@@ -66,7 +66,7 @@ def wrap_periodic(st: ti.template()):
     """Back into the box along the periodic (horizontal) axes."""
     box = st.box[None]
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         for a in ti.static(range(st.dim - 1)):
             x = st.x[i][a]
             if x < 0.0:

@@ -107,7 +107,7 @@ def start_substeps(st: ti.template(), dt_sub: ti.f64):
     """The first viscous sub-step from the Laplacian of v^n that viscous_and_gravity left
     in ``visc``: vsub = v + dt_sub visc."""
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         st.vsub[i] = st.v[i] + dt_sub * st.visc[i]
 
 
@@ -116,7 +116,7 @@ def finish_substeps(st: ti.template(), u: ti.template(), dt: ti.f64):
     """v* = u + (f/rho - visc) dt: the sub-stepped viscous velocity ``u`` plus every other
     acceleration of eq. (16) over the whole step (acc less its viscous Laplacian)."""
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         st.vstar[i] = u[i] + (st.acc[i] - st.visc[i]) * dt
 
 
@@ -124,5 +124,5 @@ def finish_substeps(st: ti.template(), u: ti.template(), dt: ti.f64):
 def intermediate_velocity(st: ti.template(), dt: ti.f64):
     """v* = v^n + (f/rho) dt, eq. (16)."""
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for i in range(st.n_fluid):
+    for i in range(st.n_serial[None]):
         st.vstar[i] = st.v[i] + st.acc[i] * dt

@@ -72,20 +72,30 @@ class _IdlePool:
 IDLE = _IdlePool(budget=256 << 20, max_items=8)
 
 
+def _by_shape(fields) -> list:
+    """``fields`` grouped by shape, in order of first appearance (lists of fields)."""
+    groups: dict = {}
+    for f in fields:
+        groups.setdefault(tuple(f.shape), []).append(f)
+    return list(groups.values())
+
+
 @ti.kernel
 def zero_fields(owner: ti.template()):
     """Every field of ``owner._fields`` set to zero, as new fields are: one kernel for
     all of them (``field.fill`` would compile one per field, and each compiled kernel
-    stays in memory)."""
-    for f in ti.static(owner._fields):
-        for I in ti.grouped(f):
-            # (not f[I] * 0: that keeps a NaN)
-            if ti.static(not hasattr(f, "m")):
-                f[I] = ti.cast(0, f.dtype)
-            elif ti.static(f.ndim == 1):
-                f[I] = ti.Vector.zero(f.dtype, f.n)
-            else:
-                f[I] = ti.Matrix.zero(f.dtype, f.n, f.m)
+    stays in memory), one loop for all the fields of one shape (a loop a field, 35 of
+    them, took LLVM ~0.3 s to compile at each process start)."""
+    for group in ti.static(_by_shape(owner._fields)):
+        for I in ti.grouped(group[0]):
+            for f in ti.static(group):
+                # (not f[I] * 0: that keeps a NaN)
+                if ti.static(not hasattr(f, "m")):
+                    f[I] = ti.cast(0, f.dtype)
+                elif ti.static(f.ndim == 1):
+                    f[I] = ti.Vector.zero(f.dtype, f.n)
+                else:
+                    f[I] = ti.Matrix.zero(f.dtype, f.n, f.m)
 
 
 # The per-particle fields (described in ParticleState): (shape of a value, over "all"
@@ -173,6 +183,14 @@ class ParticleState:
             for name in names.split():
                 setattr(self, name, placed(kind, (cap if over == "all" else n,)))
         self.n_ghost = placed("int", ())
+        # n_fluid again, as a run-time value (set by load): the trip count of the serial
+        # O(n) loops (ti.loop_config(serialize=True): copies and updates, where waking
+        # the thread pool costs more than the work).  LLVM unrolls and vectorises a
+        # serial loop of a known trip count, and compiling that took 0.15-0.5 s a kernel
+        # at *every* process start, offline cache or not (the cache keeps LLVM IR, not
+        # machine code); over a run-time count 0.02-0.05 s.  Measured on a copy of
+        # 20 000 2-vectors, warm cache: 330-510 ms against 46-51 ms; a launch 84 us both.
+        self.n_serial = placed("int", ())
         self.box = placed("vector", ())
         # neighbour table of fluid particles (ghosts need none)
         self.nbr = placed("int", (n, self.nbr_cap))
@@ -232,6 +250,7 @@ class ParticleState:
         self.p.from_numpy(pad(p if p is not None else np.zeros(n), cap, np.float64))
         self.src.from_numpy(np.arange(cap, dtype=np.int32))
         self.n_ghost[None] = 0
+        self.n_serial[None] = n
 
     def fluid(self, name: str) -> np.ndarray:
         """A copy of a field restricted to the fluid particles."""
