@@ -77,7 +77,6 @@ class NeighbourGrid:
             self._fields
         self.nbytes = 4 * sum(sizes)
         self._tree = fb.finalize()
-        zero_fields(self)  # compiled now, not in the next run (see ParticleState)
         self.st = st
 
     def close(self) -> None:

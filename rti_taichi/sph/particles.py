@@ -84,7 +84,7 @@ def _by_shape(fields) -> list:
 def zero_fields(owner: ti.template()):
     """Every field of ``owner._fields`` set to zero, as new fields are: one kernel for
     all of them (``field.fill`` would compile one per field, and each compiled kernel
-    stays in memory), one loop for all the fields of one shape (a loop a field, 35 of
+    stays in memory), one loop for all the fields of one shape (a loop a field, 34 of
     them, took LLVM ~0.3 s to compile at each process start)."""
     for group in ti.static(_by_shape(owner._fields)):
         for I in ti.grouped(group[0]):
@@ -196,10 +196,10 @@ class ParticleState:
         self.nbr = placed("int", (n, self.nbr_cap))
         self.n_nbr = placed("int", (n,))
         self.nbr_overflow = placed("int", ())
-        self._tree = fb.finalize()  # allocated and zeroed here, like ti.field(shape=...)
-        # zeroed once more all the same: the kernel is compiled now, with the others,
-        # and not in the next run that takes this state from the pool
-        self._zero()
+        # allocated and zeroed here, like ti.field(shape=...); zero_fields is compiled
+        # when a later simulation takes the state from the pool (not here: a one-run
+        # process, the command line's, would pay ~0.25 s at start-up for nothing)
+        self._tree = fb.finalize()
 
     def held_bytes(self) -> int:
         """Bytes of the fields, those of the idle grids kept with them included."""

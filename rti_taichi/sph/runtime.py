@@ -46,9 +46,9 @@ def init_taichi(threads: int | None = None) -> None:
 
     if threads is None:
         threads = threads_from_env()
-    # unrolling_limit: particles.zero_fields unrolls one loop per particle field (33),
-    # past Taichi's default warning limit of 32; the unrolled body is a fill, cheap to
-    # compile
+    # unrolling_limit: the headroom of particles.zero_fields, which unrolls a fill for
+    # every field of one shape (17 at most; Taichi warns past 32 by default); the
+    # unrolled body is a store, cheap to compile
     kwargs = dict(arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32,
                   offline_cache=True, log_level=ti.WARN, unrolling_limit=64)
     if threads:
