@@ -113,7 +113,10 @@ class NeighbourGrid:
         return k
 
     @ti.kernel
-    def _build(self, st: ti.template()) -> ti.i32:
+    def _build(self, st: ti.template(), ncell: ti.i32) -> ti.i32:
+        """``ncell`` is self.ncell as a run-time value: the trip count of the serial
+        prefix sum (a serial loop of a constant trip count took LLVM 0.2 s to compile
+        at every process start, see particles.ParticleState.n_serial)."""
         ntot = st.n_fluid + st.n_ghost[None]
         for c in self.cell_count:
             self.cell_count[c] = 0
@@ -123,7 +126,7 @@ class NeighbourGrid:
             self.pcell[i] = c
             ti.atomic_add(self.cell_count[c], 1)
         ti.loop_config(serialize=True)
-        for c in range(self.ncell + 1):
+        for c in range(ncell + 1):
             if c == 0:
                 self.cell_start[0] = 0
             else:
@@ -163,7 +166,7 @@ class NeighbourGrid:
 
     def build(self) -> int:
         """Fill the neighbour table; raise if any particle has more than the capacity."""
-        worst = self._build(self.st)
+        worst = self._build(self.st, self.ncell)
         if worst > self.st.nbr_cap:
             raise NeighbourOverflow(
                 f"a particle has {worst} neighbours, more than the table's capacity "
