@@ -182,7 +182,9 @@ def colour_mode_amplitude(coords, phase, box, dx: float, h: float, mode: int = 1
     A the horizontal section (W, or W D), k = 2 pi mode / W (k_y = 2 pi mode / D), the
     integrals by the trapezoidal rule (exact for the constant parts of S: their mode is 0
     over whole periods, with walls or periodic sides).  NaN when a node has no fluid."""
-    from scipy.integrate import trapezoid
+    # NumPy's trapezoidal rule (trapz before NumPy 2), the same sum as SciPy's: importing
+    # scipy.integrate took 0.3 s of every run's start-up, for this one call
+    trapezoid = getattr(np, "trapezoid", None) or np.trapz
 
     axes, col = smoothed_colour_grid(coords, phase, box, dx, h, periodic, MODE_REFINE)
     dim = len(coords)
