@@ -206,7 +206,7 @@ class Run:
     def _diagnostics(self, sim):
         """A diagnostics row and the arrays of the current state (at r^{n+1})."""
         from ..sph import boundary, operators
-        sim.refresh_geometry()
+        sim.refresh_geometry(interface=False)
         boundary.fill_ghost_velocity_div(sim.st, sim.st.v)
         operators.divergence_field(sim.st, sim.st.v, sim.st.div, sim.h)
         div = sim.st.div.to_numpy()[: sim.st.n_fluid]

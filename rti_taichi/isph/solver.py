@@ -211,9 +211,11 @@ class Simulation:
                                t_stop - self.t)
 
     # --------------------------------------------------------------- geometry
-    def refresh_geometry(self) -> None:
-        """Ghosts, neighbours, number density, correction tensors and interface
-        geometry at the current positions."""
+    def refresh_geometry(self, interface: bool = True) -> None:
+        """Ghosts, neighbours, number density, correction tensors and (``interface``)
+        the interface geometry at the current positions.  The diagnostics need no
+        interface geometry (the divergence and vorticity read the correction tensors),
+        and the next step refreshes all of it at its own positions."""
         st, h = self.st, self.h
         t0 = time.perf_counter()
         boundary.rebuild(st, self.reach, self.periodic)
@@ -224,6 +226,9 @@ class Simulation:
         boundary.fill_ghost_scalars(st)
         # the correction and grad C~ in one pass (their neighbour sums are independent)
         operators.correction_and_gradient(st, h, st.smooth_colour, st.grad_c)
+        if not interface:
+            self.timers.forces += time.perf_counter() - t0
+            return
         surface_tension.flag_interface(st, h, self.cfg.solver.interface_threshold)
         if self.ppe.at_step:
             surface_tension.colour_step_distances(st, self.d.dx)
