@@ -291,18 +291,24 @@ COMMANDS = {"run": _add_run, "cases": _add_cases, "analyze": _add_analyze,
 
 def _command_of(argv: list[str]) -> str | None:
     """The command that ``argv`` names: its first word that is not an option (the top
-    level's options, --help and --version, take no value)."""
-    return next((a for a in argv if not a.startswith("-")), None)
+    level's options, --help and --version, take no value); None when the top level's
+    help or ``--`` comes first (the help lists every command)."""
+    for a in argv:
+        if a in ("-h", "--help", "--"):
+            return None
+        if not a.startswith("-"):
+            return a
+    return None
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    """The parser for ``argv`` (default: this process's arguments): with every command
-    when ``argv`` names none or an unknown one (help, usage errors, the list of choices),
-    else with the named command's alone -- the result of parsing ``argv`` is the same."""
+    """The parser for the command line ``argv``: with every command when ``argv`` is None
+    or names no known command (help, usage errors, the list of choices), else with the
+    named command's alone -- the result of parsing ``argv`` is the same."""
     parser = _MainParser(prog="rti-taichi", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"rti-taichi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    named = _command_of(sys.argv[1:] if argv is None else argv)
+    named = None if argv is None else _command_of(argv)
     for name, add in COMMANDS.items():
         if named not in COMMANDS or name == named:
             add(sub)
@@ -314,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     from ..io.output import DataError
     from ..io.runfolder import RunFolderError
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(argv).parse_args(argv)
     handler = {"run": cmd_run, "cases": cmd_cases, "analyze": cmd_analyze, "sweep": cmd_sweep,
                "render": cmd_render, "figure": cmd_figure,
