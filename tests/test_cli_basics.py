@@ -298,3 +298,24 @@ def test_progress_in_a_real_80_column_terminal(tmp_path):
     assert len(bars) == 1, screen
     assert "100.0% done in" in bars[0] and len(bars[0]) <= 80, screen
     assert "completed" in screen.splitlines()
+
+
+@pytest.mark.parametrize("argv", [["--help", "run"], ["-h", "cases"], ["--help"]])
+def test_top_level_help_lists_every_command(argv, capsys):
+    """The command line builds only the named command's parser (start-up), but a help
+    asked for before the command is the top level's, with the whole list."""
+    from rti_taichi.app.cli import COMMANDS, main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "{" + ",".join(COMMANDS) + "}" in out
+
+
+def test_a_named_command_parses_as_with_every_parser():
+    from rti_taichi.app.cli import build_parser
+
+    argv = ["run", "benchmark", "--set", "resolution.nx=20", "--no-render", "--quiet"]
+    assert vars(build_parser(argv).parse_args(argv)) == \
+        vars(build_parser(None).parse_args(argv))

@@ -279,14 +279,15 @@ def cmd_analyze(args) -> int:
     return 0
 
 
-# Each command's parser builder, in the order of ``rti-taichi --help``.  Some import
-# their command's module (studies: the sweep machinery, SciPy's integrators; figures:
-# the plotting), which costs ~0.5 s of a run's start-up, so a command line that names
-# its command gets that command's parser alone (see build_parser).
-COMMANDS = {"run": _add_run, "cases": _add_cases, "analyze": _add_analyze,
-            "sweep": _add_sweep, "render": _add_render, "figure": _add_figure,
-            "demo": _add_demo, "study": _add_study, "peer": _add_peer,
-            "compare": _add_compare}
+# Each command: (its parser builder, its handler), in the order of ``rti-taichi --help``.
+# Some builders import their command's module (studies: the sweep machinery, SciPy's
+# integrators; figures: the plotting), which costs ~0.5 s of a run's start-up, so a
+# command line that names its command gets that command's parser alone (build_parser).
+COMMANDS = {"run": (_add_run, cmd_run), "cases": (_add_cases, cmd_cases),
+            "analyze": (_add_analyze, cmd_analyze), "sweep": (_add_sweep, cmd_sweep),
+            "render": (_add_render, cmd_render), "figure": (_add_figure, cmd_figure),
+            "demo": (_add_demo, cmd_demo), "study": (_add_study, cmd_study),
+            "peer": (_add_peer, cmd_peer), "compare": (_add_compare, cmd_compare)}
 
 
 def _command_of(argv: list[str]) -> str | None:
@@ -309,7 +310,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"rti-taichi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     named = None if argv is None else _command_of(argv)
-    for name, add in COMMANDS.items():
+    for name, (add, _) in COMMANDS.items():
         if named not in COMMANDS or name == named:
             add(sub)
     return parser
@@ -322,10 +323,7 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(argv).parse_args(argv)
-    handler = {"run": cmd_run, "cases": cmd_cases, "analyze": cmd_analyze, "sweep": cmd_sweep,
-               "render": cmd_render, "figure": cmd_figure,
-               "demo": cmd_demo, "study": cmd_study, "peer": cmd_peer,
-               "compare": cmd_compare}[args.command]
+    handler = COMMANDS[args.command][1]
     try:
         return handler(args)
     except (ConfigError, DataError, RunFolderError) as exc:
