@@ -30,6 +30,7 @@ import re
 import socket
 import sys
 import threading
+import time
 from contextlib import contextmanager
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -106,6 +107,9 @@ def session(args, cfg, run_dir, resume: bool = False):
 
 
 # ------------------------------------------------------------------------------ the view
+SIGNAL_POLL_S = 0.2   # s: the longest a Ctrl-C in the linger waits for its handler
+
+
 def _wait_or_interrupt(seconds: float, announce: str = "") -> None:
     """Print ``announce`` (stderr), then wait ``seconds`` or until SIGINT / SIGTERM.  The
     handlers are this wait's own, as the run loop's are the run's (app/runner.py): a
@@ -122,7 +126,13 @@ def _wait_or_interrupt(seconds: float, announce: str = "") -> None:
     try:
         if announce:
             print(announce, file=sys.stderr, flush=True)
-        stop.wait(seconds)
+        # in slices: CPython runs a signal's handler on the main thread only when that
+        # thread runs Python code, and a signal the kernel hands to another thread (the
+        # server's) does not interrupt a lock wait -- one wait of `seconds` then slept
+        # through Ctrl-C (seen once in the browser test)
+        deadline = time.monotonic() + seconds
+        while not stop.is_set() and (left := deadline - time.monotonic()) > 0:
+            stop.wait(min(left, SIGNAL_POLL_S))
     finally:
         for s, h in old.items():
             signal.signal(s, h)
