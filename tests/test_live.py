@@ -22,6 +22,7 @@ from rti_taichi.analysis.growth import theory_rates
 from rti_taichi.app.demo import demo_config
 from rti_taichi.app.live import LiveView
 from rti_taichi.config import ConfigError
+from rti_taichi.io.video import png_bytes
 
 CHROMIUM = os.environ.get("RTI_TAICHI_CHROMIUM", "/usr/bin/chromium")
 CHROMEDRIVER = os.environ.get("RTI_TAICHI_CHROMEDRIVER", "/usr/bin/chromedriver")
@@ -68,12 +69,19 @@ def test_endpoints_with_a_fake_frame(tmp_path):
         rng = np.random.default_rng(0)
         img1 = rng.integers(0, 256, (48, 32, 3), dtype=np.uint8)
         img2 = rng.integers(0, 256, (48, 32, 3), dtype=np.uint8)
+        # the run's thread passes the image, its output thread the encoded PNG: the
+        # counter moves, and the bytes served are the output thread's, not re-encoded
         view.frame(0.0, img1, _row(0.08), 0.0, None)
+        assert json.loads(_get(base + "state.json")[2])["frame"] == 0
+        assert _get(base + "frame.png")[0] == 404
+        enc1 = png_bytes(img1)
+        view.frame_encoded(enc1)
         code, hdr, png1 = _get(base + "frame.png")
         assert code == 200 and hdr["Content-Type"] == "image/png" and hdr["X-Frame"] == "1"
+        assert png1 == enc1
         np.testing.assert_array_equal(iio.imread(png1), img1)
-        assert _get(base + "frame.png")[2] == png1          # cached: the same bytes
         view.frame(0.5, img2, _row(float("nan")), 0.1, 12.5)
+        view.frame_encoded(png_bytes(img2))
         code, hdr, png2 = _get(base + "frame.png")
         assert hdr["X-Frame"] == "2"
         np.testing.assert_array_equal(iio.imread(png2), img2)

@@ -436,20 +436,21 @@ def test_output_failure_ends_the_run_as_failed_without_a_later_checkpoint(tmp_pa
     """A write that fails on the output thread (here: the 3rd PNG frame, as on a full
     disk) stops the run with the error, status ``failed`` naming it, diagnostics.csv
     written, and no checkpoint newer than the lost frame."""
-    from rti_taichi.io import video
+    from rti_taichi.io import output
     from rti_taichi.app.runner import Run
     from rti_taichi.io.runfolder import prepare_folder
 
     calls = []
-    real = video.save_png
+    real = output.atomic_write_bytes
 
-    def flaky(img, path, *a, **k):
-        calls.append(path)
-        if len(calls) == 3:
-            raise OSError("No space left on device (simulated)")
-        return real(img, path, *a, **k)
+    def flaky(path, *a, **k):
+        if path.name.startswith("frame_") and path.suffix == ".png":
+            calls.append(path)
+            if len(calls) == 3:
+                raise OSError("No space left on device (simulated)")
+        return real(path, *a, **k)
 
-    monkeypatch.setattr(video, "save_png", flaky)
+    monkeypatch.setattr(output, "atomic_write_bytes", flaky)
     overrides = BASE[2::2] + ["output.checkpoint_every=0.02", "output.progress=false"]
     cfg = load_config(overrides=overrides)
     out = tmp_path / "run"

@@ -16,9 +16,11 @@ Routes (GET; nothing else is served, no file is looked up from a request's path)
 * ``/video.mp4``   the run's video once the run has ended (byte ranges, for seeking).
 
 The run must not pay for being watched: :meth:`LiveView.frame` runs on the run's thread
-and only stores a reference to the frame (the renderer returns a new array every frame)
-and two floats of the row; a frame is PNG-encoded on a server thread when the page asks
-for it, at most once per frame (cached by its counter).
+and only stores two floats of the row, and the frames served are the PNG bytes that the
+run's output thread has encoded for frames/ anyway (:meth:`LiveView.frame_encoded`).
+Encoding each frame again on a server thread took the second core from the run's
+parallel kernels: +6.2 % wall time on average and up to +19 % in one round of ten at
+60x120 (``benchmarks/results/2026-12-18_s12_live_overhead_60.json``).
 """
 from __future__ import annotations
 
@@ -194,8 +196,6 @@ class LiveView:
         self.run_dir = Path(run_dir).expanduser()
         self.linger_s = linger_s
         self._lock = threading.Lock()         # the run thread's state, below
-        self._png_lock = threading.Lock()     # the PNG cache (server threads only)
-        self._image = None
         self._frame_no = 0
         self._t_star = None
         self._fraction = 0.0
@@ -205,7 +205,7 @@ class LiveView:
         self._series_t: list[float] = []
         self._series_a: list[float] = []
         self._gen = 0                         # bumped when the series is cut (resume)
-        self._png = (0, b"")
+        self._png = (0, None)                 # (counter, PNG bytes) of the newest frame
         c = cfg.case
         self._static = {
             "name": cfg.name, "t_end": cfg.time.t_end, "theory": theory_curve(cfg),
@@ -249,14 +249,11 @@ class LiveView:
     def frame(self, t_star, image, row, fraction, eta_s):
         """A diagnostics row: t_star (dimensionless), the RGB frame (uint8 (H, W, 3)) or
         None, the row (the interface mode in m: :func:`_amplitude`), fraction of t_end
-        (0..1), eta_s (s) or None.  Keeps references only: this is the run's thread (see
-        the module docstring)."""
+        (0..1), eta_s (s) or None.  Only stores numbers: this is the run's thread (see
+        the module docstring); the frame itself arrives encoded, :meth:`frame_encoded`."""
         a = _amplitude(row)
         with self._lock:
-            if image is not None:
-                self._image = image
-                self._frame_no += 1
-            else:                                 # --no-render
+            if image is None:                     # --no-render
                 self._render = False
             self._t_star, self._fraction, self._eta = t_star, fraction, eta_s
             self._status = "running"
@@ -268,6 +265,13 @@ class LiveView:
                 self._gen += 1
             self._series_t.append(float(t_star))
             self._series_a.append(a)
+
+    def frame_encoded(self, png: bytes):
+        """The PNG bytes of the newest frame, as the run's output thread wrote them to
+        frames/ (called on that thread); served as they are."""
+        with self._lock:
+            self._frame_no += 1
+            self._png = (self._frame_no, png)
 
     def finished(self, status: str, summary: dict):
         with self._lock:
@@ -355,17 +359,8 @@ class LiveView:
             (self.run_dir / "video.mp4").is_file()
 
     def png(self) -> tuple[int, bytes | None]:
-        """(counter, PNG bytes) of the newest frame, encoded here at most once each."""
+        """(counter, PNG bytes) of the newest frame; (0, None) before the first."""
         with self._lock:
-            n, img = self._frame_no, self._image
-        if img is None:
-            return 0, None
-        with self._png_lock:
-            if self._png[0] != n:
-                import imageio.v3 as iio
-                # zlib level 1: these flat-coloured frames barely shrink at higher levels
-                self._png = (n, iio.imwrite("<bytes>", img, extension=".png",
-                                            compress_level=1))
             return self._png
 
 

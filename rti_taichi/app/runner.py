@@ -70,7 +70,8 @@ class Run:
         without rendering; the diagnostics row; the fraction of t_end done; the
         estimated seconds left or None) and ``finished(status, summary)`` (once, when
         the run has ended and summary.json is written): the live view and the Python
-        API's callbacks."""
+        API's callbacks.  An observer may also have ``frame_encoded(png)``: the PNG bytes
+        of each frame as written to frames/, called on the output thread."""
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.resume = resume
@@ -161,8 +162,14 @@ class Run:
             obs.frame(sim.t_star, img, dict(row), fraction, eta)
 
     def _write_frame(self, index: int, img: np.ndarray, data: dict, to_video: bool = True):
-        from ..io.video import save_png
-        save_png(img, self.run_dir / "frames" / f"frame_{index:05d}.png")
+        from ..io.video import png_bytes
+        png = png_bytes(img)
+        output.atomic_write_bytes(self.run_dir / "frames" / f"frame_{index:05d}.png", png)
+        # the encoded frame to the observers that serve it (the live view), so that
+        # watching a run costs no second encoding of each frame on the run's cores
+        for obs in self.observers:
+            if hasattr(obs, "frame_encoded"):
+                obs.frame_encoded(png)
         output.save_npz(self.run_dir / "frames" / f"framedata_{index:05d}.npz", **data)
         if to_video and self.video_writer is not None:
             self.video_writer.write(img)

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import output
 
-__all__ = ["VideoWriter", "write_gif", "save_png", "encode_frames"]
+__all__ = ["VideoWriter", "write_gif", "png_bytes", "save_png", "encode_frames"]
 
 
 def _as_frame(image) -> np.ndarray:
@@ -31,16 +31,21 @@ def _as_frame(image) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
-def save_png(image, path, compress_level: int = 1) -> Path:
-    """Write ``image`` (H, W, 3|4 uint8) to ``path`` atomically; returns the path.
+def png_bytes(image, compress_level: int = 1) -> bytes:
+    """``image`` (H, W, 3|4 uint8) encoded as PNG.
 
     zlib level 1: ~17 ms for a 720-px frame instead of ~26 ms at Pillow's default 6, and
     for these flat-coloured pictures the file is no larger."""
     import imageio.v3 as iio
 
-    data = iio.imwrite("<bytes>", _as_frame(image), extension=".png",
+    return iio.imwrite("<bytes>", _as_frame(image), extension=".png",
                        compress_level=compress_level)
-    return output.atomic_write_bytes(Path(path), data)
+
+
+def save_png(image, path, compress_level: int = 1) -> Path:
+    """Write ``image`` (H, W, 3|4 uint8) to ``path`` atomically as PNG
+    (:func:`png_bytes`); returns the path."""
+    return output.atomic_write_bytes(Path(path), png_bytes(image, compress_level))
 
 
 def write_gif(frames: Iterable, path, fps: float = 10.0, loop: int = 0) -> Path:
