@@ -87,14 +87,52 @@ def test_sparsified_proxy_keeps_null_space_and_leaves_matrix_alone():
 
 def test_preconditioner_is_pyamgs_v_cycle():
     """The hand-written V-cycle applies exactly the operator of pyamg's
-    aspreconditioner (without its extra residual norms), less the constant."""
+    aspreconditioner (without its extra residual norms), less the constant; with its
+    own finest matrix it is pyamg's V-cycle of the hierarchy whose finest level is that
+    matrix."""
     sim = make_sim("resolution.nx=24")
     for _ in range(3):
         sim.step(10.0)
     r = np.random.default_rng(1).normal(size=sim.st.n_fluid)
-    ours = sim.ppe._preconditioner() @ r
+    m = sim.ppe._preconditioner()
+    ours = m @ r
     ref = sim.ppe.hierarchy.aspreconditioner(cycle="V") @ r
     assert np.array_equal(ours, ref - ref.mean())
+
+    sim.step(10.0)       # the matrix has moved on; the hierarchy is the one of step 1
+    assert sim.ppe.steps_since_build > 1
+    proxy = sim.ppe.proxy().copy()
+    h = sim.ppe.hierarchy
+    fine = h.levels[0].A
+    h.levels[0].A = proxy
+    try:
+        ref = h.aspreconditioner(cycle="V") @ r
+    finally:
+        h.levels[0].A = fine
+    assert np.array_equal(m.with_finest(proxy) @ r, ref - ref.mean())
+    assert not np.array_equal(ours, m.with_finest(proxy) @ r)
+
+
+def test_taichi_proxy_is_the_numpy_sparsified_matrix():
+    """The per-step AMG proxy (a Taichi pass over the assembled CSR) is
+    linalg.amg.sparsified of the same matrix: the same pattern once its rows are sorted,
+    the same values to rounding (only the diagonal's sum is ordered differently), and
+    fewer entries than the matrix it was made from."""
+    from rti_taichi.linalg.amg import SPARSIFY_TOL, sparsified
+
+    sim = make_sim("resolution.nx=30")
+    for _ in range(5):
+        sim.step(10.0)
+    a = sim.ppe.assemble(sim.h, 0.01).copy()
+    ref = sparsified(a, SPARSIFY_TOL)
+    ours = sim.ppe.proxy().copy()
+    assert ours.indices[ours.indptr[:-1]].tolist() == list(range(a.shape[0]))  # diagonal first
+    ours.sort_indices()
+    assert np.array_equal(ours.indptr, ref.indptr) and np.array_equal(ours.indices, ref.indices)
+    scale = abs(ref).max()
+    assert abs(ours - ref).max() < 1e-14 * scale
+    assert np.abs(np.asarray(ours.sum(axis=1))).max() < 1e-14 * scale
+    assert ours.nnz < 0.5 * a.nnz
 
 
 def test_lean_cg_is_pyamgs_cg():

@@ -19,8 +19,8 @@ The run must not pay for being watched: :meth:`LiveView.frame` runs on the run's
 and only stores two floats of the row, and the frames served are the PNG bytes that the
 run's output thread has encoded for frames/ anyway (:meth:`LiveView.frame_encoded`).
 Encoding each frame again on a server thread took the second core from the run's
-parallel kernels: +6.2 % wall time on average and up to +19 % in one round of ten at
-60x120 (``benchmarks/results/2026-12-18_s12_live_overhead_60.json``).
+parallel kernels: +6.1 % wall time (mean of ten rounds at 60x120; up to +19.2 %) against
++1.2 % once the run's own PNG was served (README, "Live view in the browser").
 """
 from __future__ import annotations
 

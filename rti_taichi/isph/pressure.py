@@ -53,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 import taichi as ti
 
-from ..linalg.amg import VCycle, build_hierarchy
+from ..linalg.amg import SPARSIFY_TOL, VCycle, build_hierarchy
 from ..linalg.krylov import pcg
 from ..sph.kernel import kernel_f
 
@@ -156,6 +156,48 @@ def _assemble(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64, 
 
 
 @ti.kernel
+def _sparsify(n: ti.i32, tol: ti.f64, indptr: ti.types.ndarray(), indices: ti.types.ndarray(),
+              data: ti.types.ndarray(), out_ptr: ti.types.ndarray(),
+              out_idx: ti.types.ndarray(), out_val: ti.types.ndarray()):
+    """The AMG proxy of an assembled PPE (CSR as :func:`_assemble` writes it: each row's
+    diagonal in its first slot, zero-padded): :func:`rti_taichi.linalg.amg.sparsified`,
+    its NumPy twin, in three passes (count, serial prefix sum, fill).  Off-diagonal
+    entries below ``tol`` min(a_ii, a_jj) and explicit zeros are dropped, and each
+    diagonal is minus the sum of the kept off-diagonal entries of its row (zero row
+    sums, the null space of A).  Rows keep the diagonal first and the assembly's column
+    order (the twin sorts them): the same matrix up to the order of each row's sum."""
+    for i in range(n):
+        if i == 0:
+            out_ptr[0] = 0
+        d_i = data[indptr[i]]
+        c = 1
+        for q in range(indptr[i] + 1, indptr[i + 1]):
+            j = indices[q]
+            v = data[q]
+            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, data[indptr[j]]):
+                c += 1
+        out_ptr[i + 1] = c
+    ti.loop_config(serialize=True)   # prefix sum over a run-time count (particles.py)
+    for i in range(n):
+        out_ptr[i + 1] += out_ptr[i]
+    for i in range(n):
+        d_i = data[indptr[i]]
+        start = out_ptr[i]
+        k = start + 1
+        total = 0.0
+        for q in range(indptr[i] + 1, indptr[i + 1]):
+            j = indices[q]
+            v = data[q]
+            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, data[indptr[j]]):
+                out_idx[k] = j
+                out_val[k] = v
+                total += v
+                k += 1
+        out_idx[start] = i
+        out_val[start] = -total
+
+
+@ti.kernel
 def _set_pressure(st: ti.template(), p: ti.types.ndarray()):
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
     for i in range(st.n_serial[None]):
@@ -193,6 +235,10 @@ class PressureSolver:
         self.indptr = np.zeros(n + 1, dtype=np.int32)
         self.indices = np.zeros(n * w, dtype=np.int32)
         self.data = np.zeros(n * w, dtype=np.float64)
+        # the current matrix's AMG proxy, the finest level of each step's V-cycle
+        self.proxy_ptr = np.zeros(n + 1, dtype=np.int32)
+        self.proxy_idx = np.zeros(n * w, dtype=np.int32)
+        self.proxy_val = np.zeros(n * w, dtype=np.float64)
         self.hierarchy = None
         self.hierarchy_matrix = None
         self.hierarchy_sparse = True
@@ -206,6 +252,15 @@ class PressureSolver:
         a = sp.csr_matrix((self.data[:nnz], self.indices[:nnz], self.indptr),
                           shape=(self.n, self.n), copy=False)
         return a
+
+    def proxy(self) -> sp.csr_matrix:
+        """The sparsified proxy (:func:`_sparsify`) of the matrix of the last
+        :meth:`assemble`, viewing buffers that the next call overwrites."""
+        _sparsify(self.n, SPARSIFY_TOL, self.indptr, self.indices, self.data,
+                  self.proxy_ptr, self.proxy_idx, self.proxy_val)
+        nnz = int(self.proxy_ptr[-1])
+        return sp.csr_matrix((self.proxy_val[:nnz], self.proxy_idx[:nnz], self.proxy_ptr),
+                             shape=(self.n, self.n), copy=False)
 
     def solve(self, h: float, dt: float, p0: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         t0 = time.perf_counter()
@@ -227,6 +282,9 @@ class PressureSolver:
             self.steps_since_build = 0
             rebuilt = True
         self.steps_since_build += 1
+        m = self._preconditioner()
+        if self.hierarchy_sparse:
+            m = m.with_finest(self.proxy())
         t2 = time.perf_counter()
         residuals: list[float] = []
         bnorm = float(np.linalg.norm(b))
@@ -238,7 +296,7 @@ class PressureSolver:
             info = 0
             residuals = [0.0]
         else:
-            p, info = pcg(a, b, p0, self._preconditioner(), self.tol, self.maxiter, residuals)
+            p, info = pcg(a, b, p0, m, self.tol, self.maxiter, residuals)
             if info != 0:
                 # A stale or sparsified hierarchy can fail on a matrix that has changed
                 # a lot (a breakdown, or no convergence): retry once with a hierarchy of

@@ -5,6 +5,8 @@ whose null space is the constants (every wall a Neumann wall).  Each departure f
 pyamg's defaults below is documented with the measurement that justified it; the unit
 tests in ``tests/test_pressure.py`` check that the V-cycle is pyamg's operator.
 """
+import copy
+
 import numpy as np
 import pyamg
 import scipy.sparse as sp
@@ -75,6 +77,22 @@ class VCycle:
         self.coarse_a = hierarchy.levels[-1].A
         self.coarse_solver = hierarchy.coarse_solver
         self.n = hierarchy.levels[0].A.shape[0]
+
+    def with_finest(self, a: sp.csr_matrix) -> "VCycle":
+        """This V-cycle with ``a`` (a CSR matrix of the same size, int32 indices) as the
+        finest level's matrix, smoothed and used for its residual, and the coarse levels
+        and transfer operators kept.  The PPE's matrix changes every step while its
+        hierarchy is rebuilt every ``amg_rebuild_every`` steps: smoothing the current
+        proxy instead of the stale one took a 100x200 PPE at t* = 3 from 15 to 12
+        iterations (a fresh hierarchy: 11), for the cost of the proxy alone (a Taichi
+        pass over the matrix, :func:`rti_taichi.isph.pressure._sparsify`)."""
+        out = copy.copy(self)
+        out.levels = list(self.levels)
+        n, r, p = self.levels[0][4:]
+        if a.shape != (n, n):
+            raise ValueError(f"finest matrix {a.shape} for a hierarchy of {n} unknowns")
+        out.levels[0] = (a, a.indptr, a.indices, a.data, n, r, p)
+        return out
 
     def _cycle(self, k: int, b: np.ndarray) -> np.ndarray:
         if k == len(self.levels):
