@@ -75,15 +75,15 @@ def test_endpoints_with_a_fake_frame(tmp_path):
         assert json.loads(_get(base + "state.json")[2])["frame"] == 0
         assert _get(base + "frame.png")[0] == 404
         enc1 = png_bytes(img1)
-        view.frame_encoded(enc1)
+        view.frame_encoded(enc1, 0.0)
         code, hdr, png1 = _get(base + "frame.png")
         assert code == 200 and hdr["Content-Type"] == "image/png" and hdr["X-Frame"] == "1"
         assert png1 == enc1
         np.testing.assert_array_equal(iio.imread(png1), img1)
         view.frame(0.5, img2, _row(float("nan")), 0.1, 12.5)
-        view.frame_encoded(png_bytes(img2))
+        view.frame_encoded(png_bytes(img2), 0.5)
         code, hdr, png2 = _get(base + "frame.png")
-        assert hdr["X-Frame"] == "2"
+        assert hdr["X-Frame"] == "2" and float(hdr["X-Frame-T"]) == 0.5
         np.testing.assert_array_equal(iio.imread(png2), img2)
 
         s = json.loads(_get(base + "state.json")[2])      # strict JSON: NaN is null

@@ -12,7 +12,8 @@ Routes (GET; nothing else is served, no file is looked up from a request's path)
 * ``/``            the page;
 * ``/state.json``  t_star, fraction, eta_s (s), status, frame (counter), wall_s, the
   amplitude series (``?since=N&gen=G``: only the points from index N on), theory;
-* ``/frame.png``   the newest frame (header ``X-Frame``: its counter); 404 before the first;
+* ``/frame.png``   the newest frame (headers ``X-Frame``: its counter, ``X-Frame-T``: its t*);
+  404 before the first;
 * ``/video.mp4``   the run's video once the run has ended (byte ranges, for seeking).
 
 The run must not pay for being watched: :meth:`LiveView.frame` runs on the run's thread
@@ -205,7 +206,7 @@ class LiveView:
         self._series_t: list[float] = []
         self._series_a: list[float] = []
         self._gen = 0                         # bumped when the series is cut (resume)
-        self._png = (0, None)                 # (counter, PNG bytes) of the newest frame
+        self._png = (0, None, None)           # (counter, PNG bytes, t*) of the newest frame
         c = cfg.case
         self._static = {
             "name": cfg.name, "t_end": cfg.time.t_end, "theory": theory_curve(cfg),
@@ -266,19 +267,22 @@ class LiveView:
             self._series_t.append(float(t_star))
             self._series_a.append(a)
 
-    def frame_encoded(self, png: bytes):
-        """The PNG bytes of the newest frame, as the run's output thread wrote them to
-        frames/ (called on that thread); served as they are."""
-        with self._lock:
-            self._frame_no += 1
-            self._png = (self._frame_no, png)
-
     def finished(self, status: str, summary: dict):
         with self._lock:
             self._status = status
             self._summary = dict(summary)
             if status == "completed":
                 self._fraction, self._eta = 1.0, 0.0
+
+    # ------------------------------------------------- observer (the run's output thread)
+    def frame_encoded(self, png: bytes, t_star: float):
+        """The PNG bytes of the newest frame and its t* (dimensionless), as the run's
+        output thread wrote them to frames/ (called on that thread, which lags the run's
+        by the jobs queued before it: the frame carries its own t*); served as they are.
+        An exception here is the output thread's, and ends the run as failed."""
+        with self._lock:
+            self._frame_no += 1
+            self._png = (self._frame_no, png, float(t_star))
 
     # ---------------------------------------------------------------------- lifetime
     def linger(self, code: int) -> int:
@@ -358,8 +362,8 @@ class LiveView:
         return self._status not in ("starting", "running") and \
             (self.run_dir / "video.mp4").is_file()
 
-    def png(self) -> tuple[int, bytes | None]:
-        """(counter, PNG bytes) of the newest frame; (0, None) before the first."""
+    def png(self) -> tuple[int, bytes | None, float | None]:
+        """(counter, PNG bytes, t*) of the newest frame; (0, None, None) before the first."""
         with self._lock:
             return self._png
 
@@ -442,11 +446,12 @@ class _Handler(BaseHTTPRequestHandler):
                 body = json.dumps(live.state(since, gen), allow_nan=False).encode()
                 self._send(body, "application/json")
             elif url.path == "/frame.png":
-                n, png = live.png()
+                n, png, t_star = live.png()
                 if png is None:
                     self._send(b"no frame yet\n", "text/plain", HTTPStatus.NOT_FOUND)
                 else:
-                    self._send(png, "image/png", extra={"X-Frame": str(n)})
+                    self._send(png, "image/png",
+                               extra={"X-Frame": str(n), "X-Frame-T": repr(t_star)})
             elif url.path == "/video.mp4":
                 if live.video_ready():
                     self._send_file(live.run_dir / "video.mp4", "video/mp4")

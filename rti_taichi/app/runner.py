@@ -70,8 +70,9 @@ class Run:
         without rendering; the diagnostics row; the fraction of t_end done; the
         estimated seconds left or None) and ``finished(status, summary)`` (once, when
         the run has ended and summary.json is written): the live view and the Python
-        API's callbacks.  An observer may also have ``frame_encoded(png)``: the PNG bytes
-        of each frame as written to frames/, called on the output thread."""
+        API's callbacks.  An observer may also have ``frame_encoded(png, t_star)``: the PNG
+        bytes of each frame as written to frames/ and its t*, called on the output thread
+        (an exception there ends the run as failed, as a failed write does)."""
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.resume = resume
@@ -169,7 +170,7 @@ class Run:
         # watching a run costs no second encoding of each frame on the run's cores
         for obs in self.observers:
             if hasattr(obs, "frame_encoded"):
-                obs.frame_encoded(png)
+                obs.frame_encoded(png, data["t_star"])
         output.save_npz(self.run_dir / "frames" / f"framedata_{index:05d}.npz", **data)
         if to_video and self.video_writer is not None:
             self.video_writer.write(img)

@@ -41,7 +41,9 @@ The system is assembled in a Taichi kernel straight into preallocated NumPy CSR 
 and solved by conjugate gradients (:mod:`rti_taichi.linalg.krylov`) preconditioned with
 a pyamg smoothed-aggregation hierarchy (:mod:`rti_taichi.linalg.amg`: the sparsified
 proxy and the V-cycle), which is reused across steps and rebuilt every
-``amg_rebuild_every`` steps or when the iteration count passes ``amg_rebuild_iters``.
+``amg_rebuild_every`` steps or when the iteration count passes ``amg_rebuild_iters``;
+the V-cycle's finest level smooths the current step's proxy (:func:`_sparsify`), not the
+one the hierarchy was built from.
 This module is the Taichi side (assembly, projection) and :class:`PressureSolver`, which
 ties them together.
 """
@@ -165,7 +167,9 @@ def _sparsify(n: ti.i32, tol: ti.f64, indptr: ti.types.ndarray(), indices: ti.ty
     entries below ``tol`` min(a_ii, a_jj) and explicit zeros are dropped, and each
     diagonal is minus the sum of the kept off-diagonal entries of its row (zero row
     sums, the null space of A).  Rows keep the diagonal first and the assembly's column
-    order (the twin sorts them): the same matrix up to the order of each row's sum."""
+    order (the twin sorts them): the same matrix up to the order of each row's sum.  A
+    row that keeps no off-diagonal entry keeps its diagonal as an explicit zero, which
+    the twin drops (Gauss-Seidel leaves a row with a zero diagonal alone)."""
     for i in range(n):
         if i == 0:
             out_ptr[0] = 0
@@ -206,6 +210,9 @@ def _set_pressure(st: ti.template(), p: ti.types.ndarray()):
 
 @dataclass
 class SolveInfo:
+    """One PPE solve: CG iterations, relative residual ||r||/||b||, whether it converged
+    and whether the hierarchy was rebuilt, and the wall times (s) of the assembly, the
+    setup (hierarchy rebuild, this step's proxy and V-cycle) and the Krylov solve."""
     iterations: int
     residual: float
     converged: bool
@@ -284,6 +291,9 @@ class PressureSolver:
         self.steps_since_build += 1
         m = self._preconditioner()
         if self.hierarchy_sparse:
+            # the finest level smooths this step's proxy (VCycle.with_finest); after a
+            # failed solve the hierarchy is the full matrix's (below), kept as it is until
+            # the next rebuild: that is the fallback for a matrix the proxy served badly
             m = m.with_finest(self.proxy())
         t2 = time.perf_counter()
         residuals: list[float] = []
