@@ -159,11 +159,13 @@ def _assemble(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64, 
 
 @ti.kernel
 def _sparsify(n: ti.i32, tol: ti.f64, indptr: ti.types.ndarray(), indices: ti.types.ndarray(),
-              data: ti.types.ndarray(), out_ptr: ti.types.ndarray(),
+              data: ti.types.ndarray(), diag: ti.types.ndarray(), out_ptr: ti.types.ndarray(),
               out_idx: ti.types.ndarray(), out_val: ti.types.ndarray()):
     """The AMG proxy of an assembled PPE (CSR as :func:`_assemble` writes it: each row's
     diagonal in its first slot, zero-padded): :func:`rti_taichi.linalg.amg.sparsified`,
-    its NumPy twin, in three passes (count, serial prefix sum, fill).  Off-diagonal
+    its NumPy twin, in passes: the diagonal into ``diag`` (n), count, serial prefix sum,
+    fill.  The compact diagonal is what the drop rule reads for every entry (a_jj): read
+    through indptr from the matrix it cost 7.5 against 4.4 ms a call at 200x400.  Off-diagonal
     entries below ``tol`` min(a_ii, a_jj) and explicit zeros are dropped, and each
     diagonal is minus the sum of the kept off-diagonal entries of its row (zero row
     sums, the null space of A).  Rows keep the diagonal first and the assembly's column
@@ -171,28 +173,30 @@ def _sparsify(n: ti.i32, tol: ti.f64, indptr: ti.types.ndarray(), indices: ti.ty
     row that keeps no off-diagonal entry keeps its diagonal as an explicit zero, which
     the twin drops (Gauss-Seidel leaves a row with a zero diagonal alone)."""
     for i in range(n):
+        diag[i] = data[indptr[i]]
+    for i in range(n):
         if i == 0:
             out_ptr[0] = 0
-        d_i = data[indptr[i]]
+        d_i = diag[i]
         c = 1
         for q in range(indptr[i] + 1, indptr[i + 1]):
             j = indices[q]
             v = data[q]
-            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, data[indptr[j]]):
+            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, diag[j]):
                 c += 1
         out_ptr[i + 1] = c
     ti.loop_config(serialize=True)   # prefix sum over a run-time count (particles.py)
     for i in range(n):
         out_ptr[i + 1] += out_ptr[i]
     for i in range(n):
-        d_i = data[indptr[i]]
+        d_i = diag[i]
         start = out_ptr[i]
         k = start + 1
         total = 0.0
         for q in range(indptr[i] + 1, indptr[i + 1]):
             j = indices[q]
             v = data[q]
-            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, data[indptr[j]]):
+            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, diag[j]):
                 out_idx[k] = j
                 out_val[k] = v
                 total += v
@@ -206,6 +210,19 @@ def _set_pressure(st: ti.template(), p: ti.types.ndarray()):
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
     for i in range(st.n_serial[None]):
         st.p[i] = p[i]
+
+
+def _csr_view(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+              n: int) -> sp.csr_matrix:
+    """An n x n CSR matrix on the first indptr[-1] entries of the buffers, without a
+    copy.  SciPy's constructor copies a slice of a buffer more than twice its length
+    (``_prune_array`` in its format check), which the buffers, sized for a full
+    neighbour table, always are: 0.46 ms a step for the matrix at 100x200.  The arrays
+    are set on an empty matrix, whose sortedness flags are computed when first asked."""
+    m = sp.csr_matrix((n, n), dtype=data.dtype)
+    nnz = int(indptr[-1])
+    m.indptr, m.indices, m.data = indptr, indices[:nnz], data[:nnz]
+    return m
 
 
 @dataclass
@@ -243,6 +260,7 @@ class PressureSolver:
         self.indices = np.zeros(n * w, dtype=np.int32)
         self.data = np.zeros(n * w, dtype=np.float64)
         # the current matrix's AMG proxy, the finest level of each step's V-cycle
+        self.proxy_diag = np.zeros(n, dtype=np.float64)
         self.proxy_ptr = np.zeros(n + 1, dtype=np.int32)
         self.proxy_idx = np.zeros(n * w, dtype=np.int32)
         self.proxy_val = np.zeros(n * w, dtype=np.float64)
@@ -255,19 +273,14 @@ class PressureSolver:
     def assemble(self, h: float, dt: float) -> sp.csr_matrix:
         _assemble(self.st, self.at_step, h, dt, self.psi0, self.relax, self.indptr,
                   self.indices, self.data, self.b)
-        nnz = int(self.indptr[-1])
-        a = sp.csr_matrix((self.data[:nnz], self.indices[:nnz], self.indptr),
-                          shape=(self.n, self.n), copy=False)
-        return a
+        return _csr_view(self.data, self.indices, self.indptr, self.n)
 
     def proxy(self) -> sp.csr_matrix:
         """The sparsified proxy (:func:`_sparsify`) of the matrix of the last
         :meth:`assemble`, viewing buffers that the next call overwrites."""
         _sparsify(self.n, SPARSIFY_TOL, self.indptr, self.indices, self.data,
-                  self.proxy_ptr, self.proxy_idx, self.proxy_val)
-        nnz = int(self.proxy_ptr[-1])
-        return sp.csr_matrix((self.proxy_val[:nnz], self.proxy_idx[:nnz], self.proxy_ptr),
-                             shape=(self.n, self.n), copy=False)
+                  self.proxy_diag, self.proxy_ptr, self.proxy_idx, self.proxy_val)
+        return _csr_view(self.proxy_val, self.proxy_idx, self.proxy_ptr, self.n)
 
     def solve(self, h: float, dt: float, p0: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         t0 = time.perf_counter()
