@@ -157,6 +157,15 @@ def _assemble(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64, 
         b[i] = -vi / (2.0 * st.lap_norm[i]) * source + ghost_rhs
 
 
+@ti.func
+def _proxy_keeps(i: ti.i32, j: ti.i32, v: ti.f64, tol: ti.f64, d_i: ti.f64,
+                 d_j: ti.f64) -> ti.i32:
+    """Whether the proxy keeps the entry a_ij = v of row i (:func:`_sparsify`'s drop
+    rule, that of linalg.amg.sparsified): off the diagonal, not an explicit zero, and
+    |v| >= tol min(a_ii, a_jj)."""
+    return j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, d_j)
+
+
 @ti.kernel
 def _sparsify(n: ti.i32, tol: ti.f64, indptr: ti.types.ndarray(), indices: ti.types.ndarray(),
               data: ti.types.ndarray(), diag: ti.types.ndarray(), out_ptr: ti.types.ndarray(),
@@ -182,7 +191,7 @@ def _sparsify(n: ti.i32, tol: ti.f64, indptr: ti.types.ndarray(), indices: ti.ty
         for q in range(indptr[i] + 1, indptr[i + 1]):
             j = indices[q]
             v = data[q]
-            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, diag[j]):
+            if _proxy_keeps(i, j, v, tol, d_i, diag[j]):
                 c += 1
         out_ptr[i + 1] = c
     ti.loop_config(serialize=True)   # prefix sum over a run-time count (particles.py)
@@ -196,7 +205,7 @@ def _sparsify(n: ti.i32, tol: ti.f64, indptr: ti.types.ndarray(), indices: ti.ty
         for q in range(indptr[i] + 1, indptr[i + 1]):
             j = indices[q]
             v = data[q]
-            if j != i and v != 0.0 and ti.abs(v) >= tol * ti.min(d_i, diag[j]):
+            if _proxy_keeps(i, j, v, tol, d_i, diag[j]):
                 out_idx[k] = j
                 out_val[k] = v
                 total += v

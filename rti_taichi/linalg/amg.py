@@ -83,9 +83,10 @@ class VCycle:
         finest level's matrix, smoothed and used for its residual, and the coarse levels
         and transfer operators kept.  The PPE's matrix changes every step while its
         hierarchy is rebuilt every ``amg_rebuild_every`` steps: smoothing the current
-        proxy instead of the stale one took a 100x200 PPE at t* = 3 from 15 to 12
-        iterations (a fresh hierarchy: 11), for the cost of the proxy alone (a Taichi
-        pass over the matrix, :func:`rti_taichi.isph.pressure._sparsify`)."""
+        proxy instead of the stale one took the 100x200 PPE after t* = 3 from 17 to 14
+        CG iterations (a hierarchy built for it: 11; ``benchmarks/ppe_finest.py``), for
+        the cost of the proxy alone (a Taichi pass over the matrix,
+        :func:`rti_taichi.isph.pressure._sparsify`)."""
         out = copy.copy(self)
         out.levels = list(self.levels)
         n, r, p = self.levels[0][4:]
