@@ -1,6 +1,7 @@
 """The Python API (rti_taichi/app/api.py): the README's example, many runs in one process
 with flat memory, results read back, the per-frame callback, errors and data safety."""
 import json
+import os
 import re
 import subprocess
 import sys
@@ -190,3 +191,44 @@ def test_to_pandas_says_what_is_missing(tmp_path, monkeypatch):
     pd = pytest.importorskip("pandas")
     df = r.to_pandas()
     assert isinstance(df, pd.DataFrame) and list(df.columns) == list(r.diagnostics)
+
+
+# NumPy imported before rti_taichi, as a script or a notebook does: OpenBLAS has loaded
+# with a thread per core (rti_taichi/__init__.py's OPENBLAS_NUM_THREADS came too late).
+BLAS_SCRIPT = textwrap.dedent('''
+    import json, sys
+    import numpy as np
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():   # library file -> threads
+        return {p["filepath"]: p["num_threads"] for p in threadpool_info()
+                if p["user_api"] == "blas"}
+
+    before = blas_threads()
+    import rti_taichi
+    seen = []
+    r = rti_taichi.run(None, "runs/blas", overrides=json.loads(sys.argv[1]), render=False,
+                       on_frame=lambda t, frame, row: seen.append(blas_threads()))
+    print(json.dumps({"before": before, "during": seen, "after": blas_threads(),
+                      "status": r.status}))
+''')
+
+
+def test_a_run_uses_one_blas_thread_when_numpy_came_first(tmp_path):
+    """linalg/blas.py: spinning OpenBLAS workers took Taichi's core (100x200 through the
+    API with NumPy imported first: 42-43 s instead of 34 s); the run caps BLAS at one
+    thread and gives the caller its setting back."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    res = subprocess.run([sys.executable, "-c", BLAS_SCRIPT, json.dumps(TINY)], env=env,
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["status"] == "completed"
+    if max(out["before"].values()) < 2:
+        pytest.skip(f"BLAS started with {out['before']} thread(s) on this machine: "
+                    "nothing to cap")
+    assert out["during"] and all(set(t.values()) == {1} for t in out["during"]), out["during"]
+    # NumPy's library has its threads back (SciPy's, loaded after `import rti_taichi`,
+    # started with the one thread of rti_taichi/__init__.py's OPENBLAS_NUM_THREADS)
+    assert {k: out["after"][k] for k in out["before"]} == out["before"]

@@ -42,6 +42,7 @@ from ..io import checkpoint, output
 from ..config import Config
 from ..isph.diagnostics import COLUMNS, laplace, row
 from ..io.runfolder import RunFolderError
+from ..linalg.blas import one_blas_thread
 from ..io.writer import BackgroundWriter
 from . import schedule
 from .progress import Progress
@@ -294,7 +295,8 @@ class Run:
         # also ends with a checkpoint and status interrupted, never a traceback
         self._install_signals()
         try:
-            code = self._execute(t_wall0)
+            with one_blas_thread():   # the PPE's dot products (linalg/blas.py)
+                code = self._execute(t_wall0)
         except BaseException:
             self._shutdown_output(quiet=True)  # the run's own error is the one to see
             raise

@@ -1,0 +1,29 @@
+"""One BLAS thread while a run goes (NumPy/SciPy's OpenBLAS; no Taichi).
+
+OpenBLAS keeps a worker thread per core that spins for a while after each threaded call.
+The PPE's Krylov solver makes a dot product or a norm of 1e4-1e5 entries every few
+microseconds, which OpenBLAS splits across threads; its spinning workers then take the
+core that Taichi's kernels run on.  ``rti_taichi/__init__.py`` sets OPENBLAS_NUM_THREADS=1
+before NumPy loads, which covers the command line; a script or a notebook that imports
+NumPy first (``import numpy as np`` at the top) has loaded OpenBLAS with a thread per core
+by then.  Measured with the Python API, 100x200 to t* = 5 (two runs each, this module
+not used): NumPy imported first 42.3 / 43.3 s wall and 77-79 s CPU, rti_taichi first
+34.5 / 34.1 s and 45-46 s CPU.  :func:`one_blas_thread` caps the loaded BLAS libraries at
+one thread for the duration of a run and restores the caller's setting afterwards, so
+a notebook's own NumPy work keeps its threads.  threadpoolctl does this for every BLAS
+NumPy and SciPy may load (OpenBLAS, MKL, BLIS) through each library's own call.
+"""
+from __future__ import annotations
+
+import contextlib
+
+
+@contextlib.contextmanager
+def one_blas_thread():
+    """``with one_blas_thread(): ...``: the BLAS libraries loaded in this process use one
+    thread inside the block (threadpoolctl.threadpool_limits), their previous limits
+    after it."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
