@@ -1,5 +1,6 @@
 """The PPE, eq. (19): a manufactured solution, solver convergence, the projection."""
 import numpy as np
+import scipy.sparse as sp
 
 from rti_taichi.sph import boundary
 
@@ -85,32 +86,140 @@ def test_sparsified_proxy_keeps_null_space_and_leaves_matrix_alone():
     assert f.nnz < 0.5 * a.nnz and f.diagonal().min() > 0
 
 
+def _pyamg_solver(h):
+    """pyamg's MultilevelSolver on the levels of our hierarchy ``h``, with the V-cycle's
+    smoothers and pyamg's 'pinv' coarse solver."""
+    from pyamg.multilevel import MultilevelSolver
+    from pyamg.relaxation.smoothing import change_smoothers
+
+    from rti_taichi.linalg.amg import SMOOTHERS
+
+    levels = []
+    for lvl in h.levels:
+        level = MultilevelSolver.Level()
+        level.A = lvl.A
+        if lvl.P is not None:
+            level.P, level.R = lvl.P, lvl.R
+        levels.append(level)
+    ml = MultilevelSolver(levels, coarse_solver="pinv")
+    change_smoothers(ml, SMOOTHERS["presmoother"], SMOOTHERS["postsmoother"])
+    return ml
+
+
 def test_preconditioner_is_pyamgs_v_cycle():
     """The hand-written V-cycle applies exactly the operator of pyamg's
-    aspreconditioner (without its extra residual norms), less the constant; with its
-    own finest matrix it is pyamg's V-cycle of the hierarchy whose finest level is that
-    matrix."""
+    aspreconditioner (without its extra residual norms) on the same hierarchy, less the
+    constant; with its own finest matrix it is pyamg's V-cycle of the hierarchy whose
+    finest level is that matrix."""
     sim = make_sim("resolution.nx=24")
     for _ in range(3):
         sim.step(10.0)
     r = np.random.default_rng(1).normal(size=sim.st.n_fluid)
+    h = sim.ppe.hierarchy
     m = sim.ppe._preconditioner()
     ours = m @ r
-    ref = sim.ppe.hierarchy.aspreconditioner(cycle="V") @ r
+    ref = _pyamg_solver(h).aspreconditioner(cycle="V") @ r
     assert np.array_equal(ours, ref - ref.mean())
 
     sim.step(10.0)       # the matrix has moved on; the hierarchy is the one of step 1
     assert sim.ppe.steps_since_build > 1
     proxy = sim.ppe.proxy().copy()
-    h = sim.ppe.hierarchy
     fine = h.levels[0].A
     h.levels[0].A = proxy
     try:
-        ref = h.aspreconditioner(cycle="V") @ r
+        ref = _pyamg_solver(h).aspreconditioner(cycle="V") @ r
     finally:
         h.levels[0].A = fine
     assert np.array_equal(m.with_finest(proxy) @ r, ref - ref.mean())
     assert not np.array_equal(ours, m.with_finest(proxy) @ r)
+
+
+def test_smoothed_aggregation_is_a_galerkin_hierarchy_of_the_constant():
+    """linalg.amg.smoothed_aggregation on a PPE proxy: P carries a coarse vector onto the
+    fine constant (the null space), which each coarse matrix R A P (R = P^T) annihilates;
+    on a symmetric matrix every level is symmetric; the setup is a function of the
+    matrix alone.  (The assembled PPE itself is symmetric only to ~1e-3 of its largest
+    entry at 40 across, after three steps: the test symmetrises it for that check.)"""
+    from rti_taichi.linalg.amg import MAX_COARSE, smoothed_aggregation
+
+    sim = make_sim("resolution.nx=40")
+    for _ in range(3):
+        sim.step(10.0)
+    sim.ppe.assemble(sim.h, 0.01)
+    proxy = sim.ppe.proxy().copy()
+    sym = (0.5 * (proxy + proxy.T)).tocsr()
+    sym = (sym - sp.diags(np.asarray(sym.sum(axis=1)).ravel())).tocsr()
+    for mat, symmetric in ((proxy, False), (sym, True)):
+        h = smoothed_aggregation(mat)
+        assert len(h.levels) >= 2 and h.levels[-1].A.shape[0] <= MAX_COARSE
+        cand = np.ones(mat.shape[0])   # each level's near-null vector: ones, then P^-1 of it
+        for fine, coarse in zip(h.levels[:-1], h.levels[1:]):
+            a, p = fine.A, fine.P
+            scale = abs(a).max()
+            assert (fine.R != p.T).nnz == 0
+            assert abs(coarse.A - p.T @ a @ p).max() < 1e-12 * scale
+            cand_next = np.linalg.lstsq(p.toarray(), cand, rcond=None)[0]
+            assert np.abs(p @ cand_next - cand).max() < 1e-12 * np.abs(cand).max()
+            assert np.abs(coarse.A @ cand_next).max() < 1e-12 * scale * np.abs(cand_next).max()
+            if symmetric:
+                assert abs(coarse.A - coarse.A.T).max() < 1e-12 * scale
+            cand = cand_next
+        again = smoothed_aggregation(mat)
+        assert all((x.A != y.A).nnz == 0 for x, y in zip(h.levels, again.levels))
+
+
+def test_spectral_radius_is_a_tight_upper_estimate():
+    """The prolongation smoother's rho (Lanczos, linalg.amg.spectral_radius): above the
+    largest eigenvalue of D^-1 A and by no more than the safety factor."""
+    import scipy.linalg
+
+    from rti_taichi.linalg.amg import RHO_SAFETY, spectral_radius
+
+    sim = make_sim("resolution.nx=16")
+    sim.step(10.0)
+    sim.ppe.assemble(sim.h, 0.01)
+    a = sim.ppe.proxy().copy()
+    a.eliminate_zeros()
+    d = a.diagonal()
+    exact = scipy.linalg.eigh(a.toarray(), np.diag(d), eigvals_only=True)[-1]
+    rho = spectral_radius(a, 1.0 / d)
+    assert exact <= rho <= RHO_SAFETY * exact * (1 + 1e-12), (rho, exact)
+
+
+def test_own_hierarchy_converges_as_pyamgs(monkeypatch):
+    """CG with the V-cycle of our setup takes at most one iteration more than with
+    pyamg's smoothed_aggregation_solver on the same proxy (pyamg's defaults, our
+    smoothers), on the PPE of a 60x120 run's 31st step, from the run's initial guess to
+    its tolerance."""
+    import pyamg
+
+    from rti_taichi.isph import pressure
+    from rti_taichi.linalg.amg import MAX_COARSE, SMOOTHERS, VCycle, smoothed_aggregation
+    from rti_taichi.linalg.krylov import pcg
+
+    sim = make_sim("resolution.nx=60")
+    for _ in range(30):
+        sim.step(10.0)
+    caught = {}
+
+    def catch(a, b, x0, m, tol, maxiter, residuals=None):
+        caught.update(a=a.copy(), b=b.copy(), x0=x0.copy(), tol=tol, maxiter=maxiter)
+        return pcg(a, b, x0, m, tol, maxiter, residuals)
+
+    monkeypatch.setattr(pressure, "pcg", catch)
+    sim.step(10.0)
+    proxy = sim.ppe.proxy().copy()   # of the matrix just solved
+    theirs = pyamg.smoothed_aggregation_solver(proxy.sorted_indices(), symmetry="symmetric",
+                                               max_coarse=MAX_COARSE, **SMOOTHERS)
+    iterations = {}
+    for name, h in (("ours", smoothed_aggregation(proxy)), ("pyamg", theirs)):
+        residuals: list[float] = []
+        _, info = pcg(caught["a"], caught["b"], caught["x0"], VCycle(h), caught["tol"],
+                      caught["maxiter"], residuals)
+        assert info == 0, (name, residuals)
+        iterations[name] = len(residuals) - 1
+    print(f"CG iterations with our hierarchy and with pyamg's: {iterations}")
+    assert iterations["ours"] <= iterations["pyamg"] + 1, iterations
 
 
 def test_taichi_proxy_is_the_numpy_sparsified_matrix():

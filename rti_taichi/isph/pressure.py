@@ -55,7 +55,7 @@ import numpy as np
 import scipy.sparse as sp
 import taichi as ti
 
-from ..linalg.amg import SPARSIFY_TOL, VCycle, build_hierarchy
+from ..linalg.amg import SPARSIFY_TOL, VCycle, build_hierarchy, smoothed_aggregation
 from ..linalg.krylov import pcg
 from ..sph.kernel import kernel_f
 
@@ -297,17 +297,16 @@ class PressureSolver:
         b = self.b - self.b.mean()  # project onto the range of A (null space: constants)
         t1 = time.perf_counter()
         rebuilt = False
-        if (self.hierarchy is None or self.steps_since_build >= self.rebuild_every
-                or self.last_iterations > self.rebuild_iters):
-            # a copy: `a` views buffers that the next assembly overwrites, and the
-            # hierarchy (its finest level and smoothers) must outlive this step
-            self.hierarchy_matrix = a.copy()
-            # canonical (sorted) column order first: pyamg sorts the indices in place
-            # anyway, and the setup's rounding depends on that order, so a hierarchy
-            # rebuilt on resume from the stored (sorted) matrix is then identical
-            self.hierarchy_matrix.sort_indices()
+        rebuild = (self.hierarchy is None or self.steps_since_build >= self.rebuild_every
+                   or self.last_iterations > self.rebuild_iters)
+        # this step's proxy: the V-cycle's finest level, and what a rebuild is built on
+        proxy = self.proxy() if (rebuild or self.hierarchy_sparse) else None
+        if rebuild:
+            # a copy: the proxy views buffers that the next step overwrites, and the
+            # hierarchy must outlive this step; kept for checkpoints (state())
+            self.hierarchy_matrix = proxy.copy()
             self.hierarchy_sparse = True
-            self.hierarchy = self._build_hierarchy(self.hierarchy_matrix)
+            self.hierarchy = smoothed_aggregation(self.hierarchy_matrix)
             self.steps_since_build = 0
             rebuilt = True
         self.steps_since_build += 1
@@ -316,7 +315,7 @@ class PressureSolver:
             # the finest level smooths this step's proxy (VCycle.with_finest); after a
             # failed solve the hierarchy is the full matrix's (below), kept as it is until
             # the next rebuild: that is the fallback for a matrix the proxy served badly
-            m = m.with_finest(self.proxy())
+            m = m.with_finest(proxy)
         t2 = time.perf_counter()
         residuals: list[float] = []
         bnorm = float(np.linalg.norm(b))
@@ -334,9 +333,8 @@ class PressureSolver:
                 # a lot (a breakdown, or no convergence): retry once with a hierarchy of
                 # the current, full matrix before reporting a failure.
                 self.hierarchy_matrix = a.copy()
-                self.hierarchy_matrix.sort_indices()
                 self.hierarchy_sparse = False
-                self.hierarchy = self._build_hierarchy(self.hierarchy_matrix, sparsify=False)
+                self.hierarchy = smoothed_aggregation(self.hierarchy_matrix)
                 self.steps_since_build = 1
                 rebuilt = True
                 residuals = []
@@ -361,17 +359,14 @@ class PressureSolver:
     def set_pressure(self, p: np.ndarray) -> None:
         _set_pressure(self.st, p)
 
-    @staticmethod
-    def _build_hierarchy(a: sp.csr_matrix, sparsify: bool = True):
-        return build_hierarchy(a, sparsify)
-
     # The preconditioner is part of the state that makes a resumed run identical to an
-    # uninterrupted one.  pyamg hierarchies do not pickle, but their setup is
-    # deterministic, so the matrix they were built from is stored and rebuilt on load.
+    # uninterrupted one.  Its setup is deterministic (linalg.amg.smoothed_aggregation), so
+    # the matrix it was built on (this step's proxy, or after a failed solve the full
+    # matrix) is stored and the hierarchy rebuilt from it on load.
     def state(self) -> dict:
         m = self.hierarchy_matrix
         return {"matrix": None if m is None else (m.data, m.indices, m.indptr, m.shape),
-                "sparse": self.hierarchy_sparse,
+                "sparse": self.hierarchy_sparse, "built_on_matrix": True,
                 "steps_since_build": self.steps_since_build,
                 "last_iterations": self.last_iterations}
 
@@ -380,7 +375,10 @@ class PressureSolver:
             data, indices, indptr, shape = state["matrix"]
             self.hierarchy_matrix = sp.csr_matrix((data, indices, indptr), shape=shape)
             self.hierarchy_sparse = state.get("sparse", True)
-            self.hierarchy = self._build_hierarchy(self.hierarchy_matrix, self.hierarchy_sparse)
+            if state.get("built_on_matrix"):
+                self.hierarchy = smoothed_aggregation(self.hierarchy_matrix)
+            else:   # a checkpoint of an earlier release: the full matrix, sparsified here
+                self.hierarchy = build_hierarchy(self.hierarchy_matrix, self.hierarchy_sparse)
         self.steps_since_build = state["steps_since_build"]
         self.last_iterations = state["last_iterations"]
 

@@ -8,7 +8,7 @@ tests in ``tests/test_pressure.py`` check that the V-cycle is pyamg's operator.
 import copy
 
 import numpy as np
-import pyamg
+import scipy.linalg
 import scipy.sparse as sp
 from pyamg import amg_core
 
@@ -113,27 +113,114 @@ class VCycle:
     __call__ = __matmul__
 
 # pyamg's max_coarse (its default: 10): levels stop coarsening at this many unknowns,
-# which pyamg's coarse solver then solves directly.
+# which the coarse solver then solves directly.
 MAX_COARSE = 200
-# The seed of pyamg's setup (see build_hierarchy).  Any fixed value makes the hierarchy
-# reproducible; another value gives other rounding, hence not bit-identical runs.
+# The seed of the setup's start vector (see spectral_radius).  Any fixed value makes the
+# hierarchy reproducible; another value gives other rounding, hence not bit-identical runs.
 SETUP_SEED = 20240607
+# The prolongation smoother: P = (I - omega/rho D^-1 A) T, pyamg's 'jacobi' default
+# (omega = 4/3; rho the spectral radius of D^-1 A).
+PROLONGATION_OMEGA = 4.0 / 3.0
+# rho from RHO_LANCZOS_STEPS Lanczos steps, raised by RHO_SAFETY: a Ritz value is a lower
+# bound of the largest eigenvalue, and the smoother must not overshoot (omega/rho times
+# lambda_max stays below 2 for any estimate above 2/3 of it).  pyamg's estimate (restarted
+# Lanczos, up to 5 x 15 steps) was half of its setup at 100x200 (30 of 44 ms).  Measured on
+# the 100x200 PPE after t* = 3 (/tmp scripts of 2026-12-21, the numbers in the README's
+# "Performance"): 10 steps x 1.05 gave the CG iterations of pyamg's hierarchy (13 and 13;
+# 12 and 12 when built for the step), 6 steps the same within one, the Gershgorin bound
+# rho = 2 one to three more.
+RHO_LANCZOS_STEPS = 10
+RHO_SAFETY = 1.05
 
 
-def build_hierarchy(a: sp.csr_matrix, sparsify: bool = True):
-    """The smoothed-aggregation hierarchy of ``a`` (built on its sparsified proxy unless
-    ``sparsify`` is False), with :data:`SMOOTHERS`; a function of the matrix alone."""
-    # pyamg's setup estimates spectral radii (prolongation smoother weights) from a
-    # start vector drawn from NumPy's *global* RNG (pyamg.util.linalg
-    # .approximate_spectral_radius): unseeded, two identical runs -- or a resumed run
-    # and the uninterrupted one -- would get slightly different preconditioners and
-    # PPE solutions (~1e-14 differences in x after one step).  A fixed seed makes the
-    # hierarchy a function of the matrix alone; the caller's RNG state is restored.
-    saved = np.random.get_state()
-    np.random.seed(SETUP_SEED)
-    try:
-        proxy = sparsified(a, SPARSIFY_TOL) if sparsify else a
-        return pyamg.smoothed_aggregation_solver(proxy, symmetry="symmetric",
-                                                 max_coarse=MAX_COARSE, **SMOOTHERS)
-    finally:
-        np.random.set_state(saved)
+def spectral_radius(a: sp.csr_matrix, dinv: np.ndarray) -> float:
+    """An upper estimate of the largest eigenvalue of D^-1 A (A symmetric positive
+    semi-definite, D its diagonal, dinv = 1/diag): RHO_SAFETY times the largest Ritz
+    value of RHO_LANCZOS_STEPS Lanczos steps on the similar symmetric matrix
+    D^-1/2 A D^-1/2, from a start vector drawn from a generator seeded with
+    :data:`SETUP_SEED` (so a function of the matrix alone)."""
+    s = np.sqrt(dinv)
+    v = np.random.default_rng(SETUP_SEED).standard_normal(a.shape[0])
+    v /= np.linalg.norm(v)
+    v_prev = np.zeros_like(v)
+    alphas, betas, beta = [], [], 0.0
+    for _ in range(min(RHO_LANCZOS_STEPS, a.shape[0])):
+        w = s * (a @ (s * v)) - beta * v_prev
+        alpha = float(w @ v)
+        w -= alpha * v
+        beta = float(np.linalg.norm(w))
+        alphas.append(alpha)
+        if beta <= 1e-14 * abs(alpha):   # an invariant subspace: the Ritz values are exact
+            break
+        betas.append(beta)
+        v_prev, v = v, w / beta
+    k = len(alphas)
+    t = np.diag(alphas) + np.diag(betas[:k - 1], 1) + np.diag(betas[:k - 1], -1)
+    return RHO_SAFETY * float(np.linalg.eigvalsh(t)[-1])
+
+
+class Level:
+    """One level of a hierarchy: its matrix A and, above the coarsest, the restriction R
+    and prolongation P to the next (CSR)."""
+
+    def __init__(self, a, r=None, p=None):
+        self.A, self.R, self.P = a, r, p
+
+
+class Hierarchy:
+    """A smoothed-aggregation hierarchy (:func:`smoothed_aggregation`): ``levels`` and
+    the coarsest level's solver ``coarse_solver(A, b)``, the two things :class:`VCycle`
+    reads (the names are pyamg's MultilevelSolver's)."""
+
+    def __init__(self, levels: list, coarse_pinv: np.ndarray):
+        self.levels = levels
+        self._pinv = coarse_pinv
+
+    def coarse_solver(self, _a, b: np.ndarray) -> np.ndarray:
+        """The coarsest level's solve: its pseudo-inverse (pyamg's 'pinv'; the matrix is
+        singular, the constants its null space) times b."""
+        return self._pinv @ b
+
+
+def smoothed_aggregation(a: sp.csr_matrix) -> Hierarchy:
+    """The smoothed-aggregation hierarchy of the symmetric M-matrix ``a`` (zero row
+    sums), pyamg's smoothed_aggregation_solver with its defaults for symmetric matrices
+    (Vanek, Mandel & Brezina 1996), assembled from pyamg's own parts: symmetric strength
+    of connection (theta 0), standard aggregation, the tentative prolongator T of the
+    constant vector (fit_candidates), Jacobi smoothing P = (I - omega/rho D^-1 A) T,
+    R = P^T and the Galerkin product R A P, down to :data:`MAX_COARSE` unknowns.  Two
+    departures, both for the setup's time (README, "Performance"): rho from
+    :func:`spectral_radius`, and no relaxation of the near-null candidates (pyamg's
+    improve_candidates), which for a matrix with zero row sums relaxes A 1 = 0 from the
+    exact solution and returns the constant unchanged."""
+    from pyamg.aggregation.aggregate import standard_aggregation
+    from pyamg.aggregation.tentative import fit_candidates
+    from pyamg.strength import symmetric_strength_of_connection
+
+    mat = sp.csr_matrix(a, copy=True)
+    mat.eliminate_zeros()   # an explicit zero would be a "strong" connection at theta 0
+    mat.sort_indices()
+    b = np.ones((mat.shape[0], 1))
+    levels = []
+    while mat.shape[0] > MAX_COARSE:
+        agg, _ = standard_aggregation(symmetric_strength_of_connection(mat, 0.0))
+        t, b = fit_candidates(agg, b)
+        t = sp.csr_matrix(t)
+        d = mat.diagonal()
+        # a row with no coupling left (zero diagonal) is left alone, as pyamg does
+        dinv = np.divide(1.0, d, out=np.zeros_like(d), where=d != 0)
+        weight = PROLONGATION_OMEGA / spectral_radius(mat, dinv)
+        p = (t - sp.diags(weight * dinv) @ (mat @ t)).tocsr()
+        r = p.T.tocsr()
+        coarse = (r @ mat @ p).tocsr()
+        coarse.sort_indices()
+        levels.append(Level(mat, r, p))
+        mat = coarse
+    levels.append(Level(mat))
+    return Hierarchy(levels, scipy.linalg.pinv(mat.toarray()))
+
+
+def build_hierarchy(a: sp.csr_matrix, sparsify: bool = True) -> Hierarchy:
+    """The smoothed-aggregation hierarchy of ``a``, built on its sparsified proxy
+    (:func:`sparsified`) unless ``sparsify`` is False; a function of the matrix alone."""
+    return smoothed_aggregation(sparsified(a, SPARSIFY_TOL) if sparsify else a)

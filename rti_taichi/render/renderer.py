@@ -203,10 +203,6 @@ class Renderer(CaptionsMixin):
         lo, hi = self.last_range if self.last_range else (self.value_range or (0.0, 1.0))
         fs = (np.asarray(value, np.float64) - lo) / (hi - lo) * self.n_levels
         return np.clip(np.floor(fs), 0, self.n_levels - 1).astype(int)
-        lo, hi = self.last_range if self.last_range else (self.value_range or (0.0, 1.0))
-        fs = (np.asarray(value, np.float64) - lo) / (hi - lo) * self.n_levels
-        return np.clip(np.floor(fs), 0, self.n_levels - 1).astype(int)
-
 
     # ---------------------------------------------------------------- range
     def _frame_range(self, values: np.ndarray) -> tuple[float, float]:
