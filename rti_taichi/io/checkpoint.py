@@ -100,6 +100,9 @@ def save(folder: Path, state: dict, config: dict) -> Path:
     arrays = {"x": state["x"], "v": state["v"], "p": state["p"], "ids": state["ids"]}
     ppe = state["ppe"]
     ppe_meta = {k: ppe[k] for k in ("sparse", "steps_since_build", "last_iterations")}
+    # the stored matrix is the one the hierarchy was built on (isph/pressure.py's state());
+    # absent in an earlier release's checkpoint, whose matrix is the full one
+    ppe_meta["built_on_matrix"] = bool(ppe.get("built_on_matrix", False))
     ppe_meta["shape"] = None
     if ppe["matrix"] is not None:
         data, indices, indptr, shape = ppe["matrix"]
