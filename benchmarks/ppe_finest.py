@@ -11,6 +11,9 @@ with the run's hierarchy (built up to ``amg_rebuild_every`` steps before) and:
 * ``current``: this step's proxy as the finest level (``VCycle.with_finest``, the run's);
 * ``fresh``: a hierarchy built for this step's matrix (the floor: a rebuild every step).
 
+Then times the setup on this step's matrix: the run's (linalg.amg.smoothed_aggregation on
+the Taichi proxy) against pyamg's smoothed_aggregation_solver on the NumPy proxy.
+
 Prints the iterations and the steps since the hierarchy was built.  A script, not a test:
 the counts are a property of the state, not a bound.
 """
@@ -40,7 +43,8 @@ def main(argv=None) -> None:
     caught = {}
 
     def catch(a, b, x0, m, tol, maxiter, residuals=None):
-        caught.update(a=a.copy(), b=b.copy(), x0=x0.copy(), m=m, tol=tol, maxiter=maxiter)
+        caught.update(a=a.copy(), b=b.copy(), x0=x0.copy(), m=m, tol=tol, maxiter=maxiter,
+                      proxy=m.levels[0][0].copy())   # this step's proxy: the finest level
         return pcg(a, b, x0, m, tol, maxiter, residuals)
 
     pressure.pcg = catch
@@ -60,6 +64,42 @@ def main(argv=None) -> None:
         _, info = pcg(caught["a"], caught["b"], caught["x0"], m, caught["tol"],
                       caught["maxiter"], residuals)
         print(f"  {name:8s} {len(residuals) - 1:3d} CG iterations (info {info})")
+    setup_times(caught["proxy"], fresh_matrix, caught)
+
+
+def setup_times(proxy, matrix, caught, repeats: int = 10) -> None:
+    """The hierarchy's setup, timed on this step's matrix (median of ``repeats``), and
+    the CG iterations of each hierarchy with this step's proxy as the finest level:
+    the run's (linalg.amg.smoothed_aggregation on the Taichi proxy), and pyamg's
+    smoothed_aggregation_solver on the NumPy proxy (linalg.amg.sparsified), which the
+    release before 2026-12-21 built."""
+    import statistics
+    import time
+
+    import pyamg
+
+    from rti_taichi.linalg.amg import (MAX_COARSE, SMOOTHERS, SPARSIFY_TOL, VCycle,
+                                       smoothed_aggregation, sparsified)
+    from rti_taichi.linalg.krylov import pcg
+
+    def pyamgs():
+        return pyamg.smoothed_aggregation_solver(sparsified(matrix, SPARSIFY_TOL),
+                                                 symmetry="symmetric",
+                                                 max_coarse=MAX_COARSE, **SMOOTHERS)
+
+    print("  setup, median of", repeats, "(ms), and CG iterations with that hierarchy:")
+    for name, build in (("ours", lambda: smoothed_aggregation(proxy)),
+                        ("pyamg's + NumPy proxy", pyamgs)):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            h = build()
+            times.append(1e3 * (time.perf_counter() - t0))
+        residuals: list[float] = []
+        pcg(caught["a"], caught["b"], caught["x0"], VCycle(h).with_finest(proxy),
+            caught["tol"], caught["maxiter"], residuals)
+        print(f"    {name:22s} {statistics.median(times):6.1f} ms, "
+              f"{len(residuals) - 1} iterations")
 
 
 if __name__ == "__main__":
