@@ -1,6 +1,5 @@
 """The PPE, eq. (19): a manufactured solution, solver convergence, the projection."""
 import numpy as np
-import scipy.sparse as sp
 
 from rti_taichi.sph import boundary
 
@@ -137,35 +136,35 @@ def test_preconditioner_is_pyamgs_v_cycle():
 def test_smoothed_aggregation_is_a_galerkin_hierarchy_of_the_constant():
     """linalg.amg.smoothed_aggregation on a PPE proxy: P carries a coarse vector onto the
     fine constant (the null space), which each coarse matrix R A P (R = P^T) annihilates;
-    on a symmetric matrix every level is symmetric; the setup is a function of the
-    matrix alone.  (The assembled PPE itself is symmetric only to ~1e-3 of its largest
-    entry at 40 across, after three steps: the test symmetrises it for that check.)"""
+    every level is symmetric (to rounding, as the proxy is); the setup is a function of
+    the matrix alone.  The geometry is refreshed first: after a step the ghosts are the
+    mirrors of the positions the step started from, and a matrix assembled on them is
+    not symmetric (~1e-3 near the walls), unlike the step's own."""
     from rti_taichi.linalg.amg import MAX_COARSE, smoothed_aggregation
 
     sim = make_sim("resolution.nx=40")
     for _ in range(3):
         sim.step(10.0)
+    sim.refresh_geometry()
     sim.ppe.assemble(sim.h, 0.01)
     proxy = sim.ppe.proxy().copy()
-    sym = (0.5 * (proxy + proxy.T)).tocsr()
-    sym = (sym - sp.diags(np.asarray(sym.sum(axis=1)).ravel())).tocsr()
-    for mat, symmetric in ((proxy, False), (sym, True)):
-        h = smoothed_aggregation(mat)
-        assert len(h.levels) >= 2 and h.levels[-1].A.shape[0] <= MAX_COARSE
-        cand = np.ones(mat.shape[0])   # each level's near-null vector: ones, then P^-1 of it
-        for fine, coarse in zip(h.levels[:-1], h.levels[1:]):
-            a, p = fine.A, fine.P
-            scale = abs(a).max()
-            assert (fine.R != p.T).nnz == 0
-            assert abs(coarse.A - p.T @ a @ p).max() < 1e-12 * scale
-            cand_next = np.linalg.lstsq(p.toarray(), cand, rcond=None)[0]
-            assert np.abs(p @ cand_next - cand).max() < 1e-12 * np.abs(cand).max()
-            assert np.abs(coarse.A @ cand_next).max() < 1e-12 * scale * np.abs(cand_next).max()
-            if symmetric:
-                assert abs(coarse.A - coarse.A.T).max() < 1e-12 * scale
-            cand = cand_next
-        again = smoothed_aggregation(mat)
-        assert all((x.A != y.A).nnz == 0 for x, y in zip(h.levels, again.levels))
+    assert abs(proxy - proxy.T).max() < 1e-14 * abs(proxy).max()
+    mat = proxy
+    h = smoothed_aggregation(mat)
+    assert len(h.levels) >= 2 and h.levels[-1].A.shape[0] <= MAX_COARSE
+    cand = np.ones(mat.shape[0])   # each level's near-null vector: ones, then P^-1 of it
+    for fine, coarse in zip(h.levels[:-1], h.levels[1:]):
+        a, p = fine.A, fine.P
+        scale = abs(a).max()
+        assert (fine.R != p.T).nnz == 0
+        assert abs(coarse.A - p.T @ a @ p).max() < 1e-12 * scale
+        cand_next = np.linalg.lstsq(p.toarray(), cand, rcond=None)[0]
+        assert np.abs(p @ cand_next - cand).max() < 1e-12 * np.abs(cand).max()
+        assert np.abs(coarse.A @ cand_next).max() < 1e-12 * scale * np.abs(cand_next).max()
+        assert abs(coarse.A - coarse.A.T).max() < 1e-12 * scale
+        cand = cand_next
+    again = smoothed_aggregation(mat)
+    assert all((x.A != y.A).nnz == 0 for x, y in zip(h.levels, again.levels))
 
 
 def test_spectral_radius_is_a_tight_upper_estimate():
@@ -177,6 +176,7 @@ def test_spectral_radius_is_a_tight_upper_estimate():
 
     sim = make_sim("resolution.nx=16")
     sim.step(10.0)
+    sim.refresh_geometry()   # ghosts at the current positions: a symmetric matrix
     sim.ppe.assemble(sim.h, 0.01)
     a = sim.ppe.proxy().copy()
     a.eliminate_zeros()

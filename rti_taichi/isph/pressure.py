@@ -39,11 +39,11 @@ with o_g moved to the right-hand side.
 
 The system is assembled in a Taichi kernel straight into preallocated NumPy CSR arrays
 and solved by conjugate gradients (:mod:`rti_taichi.linalg.krylov`) preconditioned with
-a pyamg smoothed-aggregation hierarchy (:mod:`rti_taichi.linalg.amg`: the sparsified
-proxy and the V-cycle), which is reused across steps and rebuilt every
-``amg_rebuild_every`` steps or when the iteration count passes ``amg_rebuild_iters``;
-the V-cycle's finest level smooths the current step's proxy (:func:`_sparsify`), not the
-one the hierarchy was built from.
+a smoothed-aggregation hierarchy built from pyamg's parts (:mod:`rti_taichi.linalg.amg`:
+the setup and the V-cycle) on the sparsified proxy of the matrix (:func:`_sparsify`),
+which is reused across steps and rebuilt every ``amg_rebuild_every`` steps or when the
+iteration count passes ``amg_rebuild_iters``; the V-cycle's finest level smooths the
+current step's proxy, not the one the hierarchy was built on.
 This module is the Taichi side (assembly, projection) and :class:`PressureSolver`, which
 ties them together.
 """

@@ -1,9 +1,11 @@
-"""Smoothed-aggregation AMG for the PPE: the sparsified hierarchy and its V-cycle.
+"""Smoothed-aggregation AMG for the PPE: the sparsified proxy, the setup and the V-cycle.
 
-Pure NumPy/SciPy/pyamg (no Taichi).  The matrix is the PPE's: symmetric, an M-matrix
-whose null space is the constants (every wall a Neumann wall).  Each departure from
+Pure NumPy/SciPy/pyamg (no Taichi).  The matrix is the PPE's: an M-matrix whose null
+space is the constants (every wall a Neumann wall), symmetric (to rounding).  The setup
+is pyamg's smoothed aggregation assembled from pyamg's own parts; each departure from
 pyamg's defaults below is documented with the measurement that justified it; the unit
-tests in ``tests/test_pressure.py`` check that the V-cycle is pyamg's operator.
+tests in ``tests/test_pressure.py`` check that the V-cycle is pyamg's operator and that
+the setup converges as pyamg's does.
 """
 import copy
 
@@ -51,8 +53,9 @@ def sparsified(a: sp.csr_matrix, tol: float) -> sp.csr_matrix:
 
 
 class VCycle:
-    """One V-cycle of a pyamg smoothed-aggregation hierarchy built with
-    :data:`SMOOTHERS`, less its constant component: ``M @ r``.
+    """One V-cycle of a smoothed-aggregation hierarchy (:func:`smoothed_aggregation`, or
+    a pyamg MultilevelSolver) with :data:`SMOOTHERS`, less its constant component:
+    ``M @ r``.
 
     The operator is the one pyamg's ``MultilevelSolver.aspreconditioner`` applies (same
     smoothers, transfer operators and coarse solver), written out because pyamg's wraps
