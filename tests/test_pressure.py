@@ -291,3 +291,30 @@ def test_step_pair_density_keeps_the_matrix_symmetric():
     rows = np.flatnonzero(np.asarray(abs(a - m).sum(axis=1)).ravel() > 0)
     assert len(rows) > 0                         # the option does something
     assert np.all(step[rows] > 0)                # ... only next to the other phase
+
+
+def test_checkpoint_of_an_earlier_release_restores_and_checkpoints_again():
+    """A PPE state without ``built_on_matrix`` (a checkpoint of a release before the
+    setup from pyamg's parts, which stored the full matrix) restores to the hierarchy of
+    its sparsified matrix, and the next state() stores that sparsified matrix: restoring
+    it again gives the same hierarchy (a second resume repeats the first)."""
+    from rti_taichi.linalg.amg import build_hierarchy
+
+    sim = make_sim("resolution.nx=24")
+    for _ in range(3):
+        sim.step(10.0)
+    full = sim.ppe.assemble(sim.h, 0.01).copy()
+    full.sort_indices()
+    legacy = dict(sim.ppe.state(), matrix=(full.data, full.indices, full.indptr, full.shape),
+                  sparse=True)
+    del legacy["built_on_matrix"]
+    sim.ppe.restore(legacy)
+    first = sim.ppe.hierarchy
+    expected = build_hierarchy(full)
+    again = make_sim("resolution.nx=24")
+    again.ppe.restore(sim.ppe.state())
+    for h in (expected, again.ppe.hierarchy):
+        assert len(h.levels) == len(first.levels)
+        for x, y in zip(first.levels, h.levels):
+            assert (x.A != y.A).nnz == 0
+            assert x.P is None or (x.P != y.P).nnz == 0

@@ -55,7 +55,7 @@ import numpy as np
 import scipy.sparse as sp
 import taichi as ti
 
-from ..linalg.amg import SPARSIFY_TOL, VCycle, build_hierarchy, smoothed_aggregation
+from ..linalg.amg import SPARSIFY_TOL, VCycle, smoothed_aggregation, sparsified
 from ..linalg.krylov import pcg
 from ..sph.kernel import kernel_f
 
@@ -375,10 +375,11 @@ class PressureSolver:
             data, indices, indptr, shape = state["matrix"]
             self.hierarchy_matrix = sp.csr_matrix((data, indices, indptr), shape=shape)
             self.hierarchy_sparse = state.get("sparse", True)
-            if state.get("built_on_matrix"):
-                self.hierarchy = smoothed_aggregation(self.hierarchy_matrix)
-            else:   # a checkpoint of an earlier release: the full matrix, sparsified here
-                self.hierarchy = build_hierarchy(self.hierarchy_matrix, self.hierarchy_sparse)
+            if not state.get("built_on_matrix") and self.hierarchy_sparse:
+                # a checkpoint of an earlier release: the full matrix, sparsified here and
+                # kept as what the hierarchy is built on (the next checkpoint stores it so)
+                self.hierarchy_matrix = sparsified(self.hierarchy_matrix, SPARSIFY_TOL)
+            self.hierarchy = smoothed_aggregation(self.hierarchy_matrix)
         self.steps_since_build = state["steps_since_build"]
         self.last_iterations = state["last_iterations"]
 

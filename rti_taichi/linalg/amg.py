@@ -116,8 +116,9 @@ class VCycle:
     __call__ = __matmul__
 
 # pyamg's max_coarse (its default: 10): levels stop coarsening at this many unknowns,
-# which the coarse solver then solves directly.
+# which the coarse solver then solves directly; MAX_LEVELS is pyamg's max_levels default.
 MAX_COARSE = 200
+MAX_LEVELS = 10
 # The seed of the setup's start vector (see spectral_radius).  Any fixed value makes the
 # hierarchy reproducible; another value gives other rounding, hence not bit-identical runs.
 SETUP_SEED = 20240607
@@ -125,8 +126,10 @@ SETUP_SEED = 20240607
 # (omega = 4/3; rho the spectral radius of D^-1 A).
 PROLONGATION_OMEGA = 4.0 / 3.0
 # rho from RHO_LANCZOS_STEPS Lanczos steps, raised by RHO_SAFETY: a Ritz value is a lower
-# bound of the largest eigenvalue, and the smoother must not overshoot (omega/rho times
-# lambda_max stays below 2 for any estimate above 2/3 of it).  pyamg's estimate (restarted
+# bound of the largest eigenvalue (after 10 steps 0.985-0.99 of it on 5- and 9-point
+# Neumann Laplacians from 30x30 to 200x400, a reviewer's check: rho ~ 1.04 lambda_max), and
+# the smoother must not overshoot, which it does not for any rho above 2/3 lambda_max
+# (omega/rho lambda_max < 2).  pyamg's estimate (restarted
 # Lanczos, up to 5 x 15 steps) was half of its setup at 100x200 (30 of 44 ms).  Measured on
 # the 100x200 PPE after t* = 3 (/tmp scripts of 2026-12-21, the numbers in the README's
 # "Performance"): 10 steps x 1.05 gave the CG iterations of pyamg's hierarchy (13 and 13;
@@ -137,8 +140,9 @@ RHO_SAFETY = 1.05
 
 
 def spectral_radius(a: sp.csr_matrix, dinv: np.ndarray) -> float:
-    """An upper estimate of the largest eigenvalue of D^-1 A (A symmetric positive
-    semi-definite, D its diagonal, dinv = 1/diag): RHO_SAFETY times the largest Ritz
+    """An estimate of the largest eigenvalue of D^-1 A from above, in practice (A
+    symmetric positive semi-definite, D its diagonal, dinv = 1/diag; not a guaranteed
+    bound: see RHO_SAFETY): RHO_SAFETY times the largest Ritz
     value of RHO_LANCZOS_STEPS Lanczos steps on the similar symmetric matrix
     D^-1/2 A D^-1/2, from a start vector drawn from a generator seeded with
     :data:`SETUP_SEED` (so a function of the matrix alone)."""
@@ -205,15 +209,19 @@ def smoothed_aggregation(a: sp.csr_matrix) -> Hierarchy:
     mat.sort_indices()
     b = np.ones((mat.shape[0], 1))
     levels = []
-    while mat.shape[0] > MAX_COARSE:
+    while mat.shape[0] > MAX_COARSE and len(levels) < MAX_LEVELS - 1:
         agg, _ = standard_aggregation(symmetric_strength_of_connection(mat, 0.0))
+        if agg.shape[1] >= mat.shape[0]:   # nothing aggregated (no couplings left): stop
+            break
         t, b = fit_candidates(agg, b)
         t = sp.csr_matrix(t)
         d = mat.diagonal()
         # a row with no coupling left (zero diagonal) is left alone, as pyamg does
         dinv = np.divide(1.0, d, out=np.zeros_like(d), where=d != 0)
-        weight = PROLONGATION_OMEGA / spectral_radius(mat, dinv)
-        p = (t - sp.diags(weight * dinv) @ (mat @ t)).tocsr()
+        rho = spectral_radius(mat, dinv)
+        # rho = 0 only for a matrix without couplings, where T is already exact
+        p = (t - sp.diags(PROLONGATION_OMEGA / rho * dinv) @ (mat @ t)).tocsr() if rho > 0 \
+            else t
         r = p.T.tocsr()
         coarse = (r @ mat @ p).tocsr()
         coarse.sort_indices()

@@ -22,7 +22,8 @@ import contextlib
 def one_blas_thread():
     """``with one_blas_thread(): ...``: the BLAS libraries loaded in this process use one
     thread inside the block (threadpoolctl.threadpool_limits), their previous limits
-    after it."""
+    after it.  Process-wide and not re-entrant, as a run is (one Taichi runtime, one run
+    at a time in a process)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
