@@ -149,10 +149,9 @@ def test_smoothed_aggregation_is_a_galerkin_hierarchy_of_the_constant():
     sim.ppe.assemble(sim.h, 0.01)
     proxy = sim.ppe.proxy().copy()
     assert abs(proxy - proxy.T).max() < 1e-14 * abs(proxy).max()
-    mat = proxy
-    h = smoothed_aggregation(mat)
+    h = smoothed_aggregation(proxy)
     assert len(h.levels) >= 2 and h.levels[-1].A.shape[0] <= MAX_COARSE
-    cand = np.ones(mat.shape[0])   # each level's near-null vector: ones, then P^-1 of it
+    cand = np.ones(proxy.shape[0])   # each level's near-null vector: ones, then P^-1 of it
     for fine, coarse in zip(h.levels[:-1], h.levels[1:]):
         a, p = fine.A, fine.P
         scale = abs(a).max()
@@ -163,7 +162,7 @@ def test_smoothed_aggregation_is_a_galerkin_hierarchy_of_the_constant():
         assert np.abs(coarse.A @ cand_next).max() < 1e-12 * scale * np.abs(cand_next).max()
         assert abs(coarse.A - coarse.A.T).max() < 1e-12 * scale
         cand = cand_next
-    again = smoothed_aggregation(mat)
+    again = smoothed_aggregation(proxy)
     assert all((x.A != y.A).nnz == 0 for x, y in zip(h.levels, again.levels))
 
 
@@ -209,8 +208,16 @@ def test_own_hierarchy_converges_as_pyamgs(monkeypatch):
     monkeypatch.setattr(pressure, "pcg", catch)
     sim.step(10.0)
     proxy = sim.ppe.proxy().copy()   # of the matrix just solved
-    theirs = pyamg.smoothed_aggregation_solver(proxy.sorted_indices(), symmetry="symmetric",
-                                               max_coarse=MAX_COARSE, **SMOOTHERS)
+    # pyamg draws its spectral-radius start vector from NumPy's global RNG: seeded here
+    # (and the caller's state restored) so that the comparison is the same every time
+    saved = np.random.get_state()
+    np.random.seed(0)
+    try:
+        theirs = pyamg.smoothed_aggregation_solver(proxy.sorted_indices(),
+                                                   symmetry="symmetric",
+                                                   max_coarse=MAX_COARSE, **SMOOTHERS)
+    finally:
+        np.random.set_state(saved)
     iterations = {}
     for name, h in (("ours", smoothed_aggregation(proxy)), ("pyamg", theirs)):
         residuals: list[float] = []

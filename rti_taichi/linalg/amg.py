@@ -129,12 +129,11 @@ PROLONGATION_OMEGA = 4.0 / 3.0
 # bound of the largest eigenvalue (after 10 steps 0.985-0.99 of it on 5- and 9-point
 # Neumann Laplacians from 30x30 to 200x400, a reviewer's check: rho ~ 1.04 lambda_max), and
 # the smoother must not overshoot, which it does not for any rho above 2/3 lambda_max
-# (omega/rho lambda_max < 2).  pyamg's estimate (restarted
-# Lanczos, up to 5 x 15 steps) was half of its setup at 100x200 (30 of 44 ms).  Measured on
-# the 100x200 PPE after t* = 3 (/tmp scripts of 2026-12-21, the numbers in the README's
-# "Performance"): 10 steps x 1.05 gave the CG iterations of pyamg's hierarchy (13 and 13;
-# 12 and 12 when built for the step), 6 steps the same within one, the Gershgorin bound
-# rho = 2 one to three more.
+# (omega/rho lambda_max < 2).  pyamg's estimate (restarted Lanczos, up to 5 x 15 steps)
+# was half of its setup at 100x200 (30 of 44 ms).  On the 100x200 PPE after t* = 3
+# (benchmarks/ppe_finest.py, and /tmp scripts of 2026-12-21 quoted in the README's
+# "Performance"): 10 steps x 1.05 gave the CG iterations of pyamg's hierarchy or one
+# more, 6 steps the same within one, the Gershgorin bound rho = 2 one to three more.
 RHO_LANCZOS_STEPS = 10
 RHO_SAFETY = 1.05
 

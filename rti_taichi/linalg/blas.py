@@ -6,9 +6,10 @@ microseconds, which OpenBLAS splits across threads; its spinning workers then ta
 core that Taichi's kernels run on.  ``rti_taichi/__init__.py`` sets OPENBLAS_NUM_THREADS=1
 before NumPy loads, which covers the command line; a script or a notebook that imports
 NumPy first (``import numpy as np`` at the top) has loaded OpenBLAS with a thread per core
-by then.  Measured with the Python API, 100x200 to t* = 5 (two runs each, this module
-not used): NumPy imported first 42.3 / 43.3 s wall and 77-79 s CPU, rti_taichi first
-34.5 / 34.1 s and 45-46 s CPU.  :func:`one_blas_thread` caps the loaded BLAS libraries at
+by then.  Measured with the Python API, 100x200 to t* = 5 (benchmarks/api_blas_threads.py,
+two interleaved rounds): NumPy imported first, without this cap, 43.3 / 42.2 s wall and
+79 / 77 s CPU; with it 37.1 / 31.9 s and 50 / 43 s; rti_taichi imported first 32.5 /
+33.2 s and 43 / 44 s.  :func:`one_blas_thread` caps the loaded BLAS libraries at
 one thread for the duration of a run and restores the caller's setting afterwards, so
 a notebook's own NumPy work keeps its threads.  threadpoolctl does this for every BLAS
 NumPy and SciPy may load (OpenBLAS, MKL, BLIS) through each library's own call.
