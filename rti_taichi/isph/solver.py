@@ -254,7 +254,7 @@ class Simulation:
         whether the order changed (the AMG hierarchy, built for the old numbering, is
         dropped)."""
         st, n = self.st, self.st.n_fluid
-        x = st.x.to_numpy()[:n]
+        x, v = st.fluid_xv()
         key = np.zeros(n, np.int64)
         for a in reversed(range(self.dim)):
             key = key * (int(self.lengths[a] / self.h) + 2) \
@@ -262,7 +262,6 @@ class Simulation:
         perm = np.argsort(key, kind="stable")
         if np.array_equal(perm, np.arange(n)):
             return False
-        v = st.v.to_numpy()[:n]
         self.ids = self.ids[perm]
         self.colour, self.rho = self.colour0[self.ids], self.rho0[self.ids]
         self.p = self.p[perm]
@@ -375,9 +374,8 @@ class Simulation:
     def fluid_arrays(self) -> dict:
         """Host copies in original particle order: x, y (, z), vx, vy (, vz) (m, m/s),
         p (Pa), phase; the vertical is y in 2-D and z in 3-D."""
-        st, n = self.st, self.st.n_fluid
-        x = self.by_id(st.x.to_numpy()[:n])
-        v = self.by_id(st.v.to_numpy()[:n])
+        st = self.st
+        x, v = (self.by_id(a) for a in st.fluid_xv())
         out = {}
         for a, name in enumerate("xyz"[:self.dim]):
             out[name] = x[:, a].copy()
@@ -390,8 +388,9 @@ class Simulation:
     # ------------------------------------------------------------ checkpoints
     def get_state(self) -> dict:
         """Everything needed to continue bit-for-bit (see :mod:`output`)."""
-        st, n = self.st, self.st.n_fluid
-        return {"x": st.x.to_numpy()[:n], "v": st.v.to_numpy()[:n], "p": self.p.copy(),
+        st = self.st
+        x, v = st.fluid_xv()
+        return {"x": x, "v": v, "p": self.p.copy(),
                 "t": self.t, "step": self.step_count, "max_speed": self.max_speed,
                 "max_acc": self.max_acc, "ppe_failures": self.ppe_failures,
                 "ids": self.ids.copy(),

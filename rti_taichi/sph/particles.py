@@ -98,6 +98,48 @@ def zero_fields(owner: ti.template()):
                     f[I] = ti.Matrix.zero(f.dtype, f.n, f.m)
 
 
+_f64_1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
+_f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+_i32_1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+
+
+# Host <-> fields in one kernel each, not field.from_numpy / to_numpy: Taichi compiles
+# those once for every field they are called on, and the seven of a load and two of an
+# export were ~0.25 s of every process's start-up (AST and first launch, warm cache).
+@ti.kernel
+def _load(st: ti.template(), x: _f64_2, v: _f64_2, colour: _i32_1, rho: _f64_1, mu: _f64_1,
+          p: _f64_1):
+    """The fluid slots [0, n) from the arrays (length n), the ghost slots zeroed, and
+    src[i] = i for every slot (ParticleState.load)."""
+    n = colour.shape[0]
+    for i in range(st.x.shape[0]):
+        if i < n:
+            for a in ti.static(range(st.dim)):
+                st.x[i][a] = x[i, a]
+                st.v[i][a] = v[i, a]
+            st.colour[i] = colour[i]
+            st.rho[i] = rho[i]
+            st.mu[i] = mu[i]
+            st.p[i] = p[i]
+        else:
+            st.x[i] = ti.Vector.zero(ti.f64, st.dim)
+            st.v[i] = ti.Vector.zero(ti.f64, st.dim)
+            st.colour[i] = 0
+            st.rho[i] = 0.0
+            st.mu[i] = 0.0
+            st.p[i] = 0.0
+        st.src[i] = i
+
+
+@ti.kernel
+def _export_xv(st: ti.template(), x: _f64_2, v: _f64_2):
+    """x, v of the fluid slots [0, len(x)) into the arrays (ParticleState.fluid_xv)."""
+    for i in range(x.shape[0]):
+        for a in ti.static(range(st.dim)):
+            x[i, a] = st.x[i][a]
+            v[i, a] = st.v[i][a]
+
+
 # The per-particle fields (described in ParticleState): (shape of a value, over "all"
 # particles, ghosts included, or the "fluid" only, names).  Ghosts need only what their
 # neighbours read of them.
@@ -234,23 +276,31 @@ class ParticleState:
 
     def load(self, x: np.ndarray, v: np.ndarray, colour: np.ndarray, rho: np.ndarray,
              mu: np.ndarray, p: np.ndarray | None = None) -> None:
-        """Copy a fluid state from NumPy (arrays of length n_fluid) into the fields."""
-        n, cap = self.n_fluid, self.cap
+        """Copy a fluid state from NumPy (arrays of length n_fluid) into the fields; the
+        ghost slots are zeroed and every slot is its own source."""
+        n, dim = self.n_fluid, self.dim
 
-        def pad(a, shape, dtype):
-            out = np.zeros(shape, dtype=dtype)
-            out[:n] = a
-            return out
+        def host(a, shape, dtype):
+            a = np.ascontiguousarray(a, dtype=dtype)
+            if a.shape != shape:
+                raise ValueError(f"load: an array of shape {a.shape}, expected {shape}")
+            return a
 
-        self.x.from_numpy(pad(x, (cap, self.dim), np.float64))
-        self.v.from_numpy(pad(v, (cap, self.dim), np.float64))
-        self.colour.from_numpy(pad(colour, cap, np.int32))
-        self.rho.from_numpy(pad(rho, cap, np.float64))
-        self.mu.from_numpy(pad(mu, cap, np.float64))
-        self.p.from_numpy(pad(p if p is not None else np.zeros(n), cap, np.float64))
-        self.src.from_numpy(np.arange(cap, dtype=np.int32))
+        vec, sca = (n, dim), (n,)
+        _load(self, host(x, vec, np.float64), host(v, vec, np.float64),
+              host(colour, sca, np.int32), host(rho, sca, np.float64),
+              host(mu, sca, np.float64),
+              host(p if p is not None else np.zeros(n), sca, np.float64))
         self.n_ghost[None] = 0
         self.n_serial[None] = n
+
+    def fluid_xv(self) -> tuple[np.ndarray, np.ndarray]:
+        """New (n_fluid, dim) arrays of the fluid particles' positions (m) and velocities
+        (m/s), in slot order."""
+        x = np.empty((self.n_fluid, self.dim), np.float64)
+        v = np.empty_like(x)
+        _export_xv(self, x, v)
+        return x, v
 
     def fluid(self, name: str) -> np.ndarray:
         """A copy of a field restricted to the fluid particles."""

@@ -6,11 +6,14 @@ never starts Taichi by itself.
 """
 from __future__ import annotations
 
+import functools
 import os
+import textwrap
 
 _initialised = False
 THREADS_ENV = "RTI_TAICHI_THREADS"
 MAX_THREADS = 1024   # far above any machine's cores; a larger number is a typo
+VERSION_CHECK_ENV = "TI_SKIP_VERSION_CHECK"   # Taichi's own switch; "ON" skips the check
 
 
 def threads_from_env() -> int | None:
@@ -53,5 +56,55 @@ def init_taichi(threads: int | None = None) -> None:
                   offline_cache=True, log_level=ti.WARN, unrolling_limit=64)
     if threads:
         kwargs["cpu_max_num_threads"] = int(threads)
+    # ti.init starts a thread that POSTs Taichi's version, the platform and a machine id
+    # kept in ~/.cache/taichi to metadata.taichi.graphics, once a day -- and at every run
+    # on a machine without internet, where the POST fails and is not recorded.  A
+    # simulation has no business on the network: the check is off unless the user sets
+    # the variable.  (Not a speed matter: start-up with and without it, six interleaved
+    # pairs on 2026-12-22, 2.81 against 2.94 s, within the noise.)
+    os.environ.setdefault(VERSION_CHECK_ENV, "ON")
+    memoise_source_snippets()
     ti.init(**kwargs)
     _initialised = True
+
+
+# Taichi's AST transformer (taichi/lang/ast/ast_transformer_utils.py, 1.7) formats an
+# error-message snippet of the source for every statement and expression of every kernel
+# it compiles -- in every process, whether or not an error comes -- and wraps each source
+# line and caret line with a new textwrap.TextWrapper(width=80) each time: a line is
+# wrapped once for each of its nodes and again at every call site of an inlined ti.func.
+# That was 0.34-0.41 s of the command line's 2.9-3.6 s start-up (11 466 snippets).  The
+# wrap of a line is a pure function of (width, text), so it is memoised here: the same
+# strings, the same messages, 0.13-0.17 s (/tmp timing of 2026-12-22, quoted in the
+# README's "Performance").  If Taichi renames the class, nothing is replaced.
+SNIPPET_CACHE_LINES = 1 << 16   # distinct lines and caret lines; ~1e4 in a whole test run
+
+
+@functools.lru_cache(maxsize=SNIPPET_CACHE_LINES)
+def _wrapped(width: int, text: str) -> tuple[str, ...]:
+    return tuple(textwrap.TextWrapper(width=width).wrap(text))
+
+
+class MemoisedWrapper(textwrap.TextWrapper):
+    """textwrap.TextWrapper whose ``wrap`` is memoised on (width, text).  Only the
+    width option is honoured (the only one Taichi sets); any other is refused."""
+
+    def __init__(self, width: int = 70, **options):
+        if options:
+            raise TypeError(f"MemoisedWrapper takes only width, got {sorted(options)}")
+        super().__init__(width=width)
+
+    def wrap(self, text: str) -> list[str]:
+        return list(_wrapped(self.width, text))
+
+
+def memoise_source_snippets() -> bool:
+    """Put :class:`MemoisedWrapper` in place of the TextWrapper that Taichi's AST
+    transformer formats its source snippets with; returns whether it did (False if that
+    Taichi has no such name)."""
+    from taichi.lang.ast import ast_transformer_utils as utils
+
+    if getattr(utils, "TextWrapper", None) is not textwrap.TextWrapper:
+        return getattr(utils, "TextWrapper", None) is MemoisedWrapper
+    utils.TextWrapper = MemoisedWrapper
+    return True
