@@ -1,0 +1,69 @@
+"""Start-up of two checkouts, interleaved: bench.py's start-up command (import, ti.init,
+warm-cache compile, one output step), run alternately from each checkout's source tree.
+
+    python benchmarks/startup_ab.py --base /tmp/old --new . --rounds 6 --label s14
+
+Each checkout is imported through PYTHONPATH (the same venv, the same offline cache);
+one warm-up run of each comes first, so that every timed run finds its kernels in the
+cache.  Prints every run and the means; writes benchmarks/results/<date>_<label>.json.
+"""
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CMD = ["-m", "rti_taichi", "run", "--quiet", "--no-render", "--set", "time.t_end=0.05",
+       "--set", "resolution.nx=20"]
+
+
+def one(tree: Path) -> float:
+    """Wall seconds of the start-up command with ``tree`` first on the import path.  It
+    runs in an empty folder: ``python -m`` puts the working folder before PYTHONPATH, and
+    from a checkout that would import the checkout's package whatever ``tree`` is."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, *CMD, "-o", str(Path(tmp) / "s")], env=env,
+                       cwd=tmp, capture_output=True, check=True)
+        return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", type=Path, required=True, help="checkout of the reference")
+    ap.add_argument("--new", type=Path, required=True, help="checkout of the change")
+    ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--label", default="startup_ab")
+    args = ap.parse_args()
+    trees = {"base": args.base.resolve(), "new": args.new.resolve()}
+    for tree in trees.values():
+        one(tree)                                   # warm the offline cache
+    runs = []
+    for r in range(1, args.rounds + 1):
+        for name, tree in trees.items():
+            load = os.getloadavg()[0]
+            wall = one(tree)
+            runs.append({"round": r, "release": name, "wall_s": round(wall, 3),
+                         "load": round(load, 2)})
+            print(f"round {r} {name:4s} {wall:6.2f} s  (load {load:.2f})")
+    means = {name: statistics.mean(x["wall_s"] for x in runs if x["release"] == name)
+             for name in trees}
+    print("means: " + ", ".join(f"{k} {v:.2f} s" for k, v in means.items())
+          + f"; new/base {means['new'] / means['base']:.3f}")
+    out = HERE / "results" / f"{time.strftime('%Y-%m-%d_%H%M%S')}_{args.label}.json"
+    out.write_text(json.dumps({
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S"), "label": args.label,
+        "command": "python " + " ".join(CMD) + " -o DIR",
+        "trees": {k: str(v) for k, v in trees.items()},
+        "runs": runs, "mean_s": {k: round(v, 3) for k, v in means.items()}}, indent=1))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
