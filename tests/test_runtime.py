@@ -33,9 +33,12 @@ def test_memoised_wrapper_wraps_as_textwrap(width):
                 textwrap.TextWrapper(width=width).wrap(text)
 
 
-def test_memoised_wrapper_refuses_options_it_would_ignore():
-    with pytest.raises(TypeError, match="only width"):
-        runtime.MemoisedWrapper(width=80, expand_tabs=False)
+def test_memoised_wrapper_with_other_options_is_a_plain_textwrapper():
+    text = "\tif tangential and st.interface[i]:  " * 4
+    ours = runtime.MemoisedWrapper(width=30, expand_tabs=False, break_long_words=False)
+    ref = textwrap.TextWrapper(width=30, expand_tabs=False, break_long_words=False)
+    assert ours.wrap(text) == ref.wrap(text)
+    assert ours.wrap(text) != runtime.MemoisedWrapper(width=30).wrap(text)   # tabs differ
 
 
 def test_taichi_formats_its_snippets_with_the_memoised_wrapper():

@@ -86,15 +86,17 @@ def _wrapped(width: int, text: str) -> tuple[str, ...]:
 
 
 class MemoisedWrapper(textwrap.TextWrapper):
-    """textwrap.TextWrapper whose ``wrap`` is memoised on (width, text).  Only the
-    width option is honoured (the only one Taichi sets); any other is refused."""
+    """textwrap.TextWrapper whose ``wrap`` is memoised on (width, text) when width is its
+    only option (as Taichi makes it); with any other option it is a plain TextWrapper, so
+    that a Taichi that passes more still gets what it asks for."""
 
     def __init__(self, width: int = 70, **options):
-        if options:
-            raise TypeError(f"MemoisedWrapper takes only width, got {sorted(options)}")
-        super().__init__(width=width)
+        super().__init__(width=width, **options)
+        self._memo = not options
 
     def wrap(self, text: str) -> list[str]:
+        if not self._memo:
+            return super().wrap(text)
         return list(_wrapped(self.width, text))
 
 
