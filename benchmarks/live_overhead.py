@@ -8,7 +8,10 @@ two runs without --live of a round are an A/A pair: identical code, so their dif
 the machine's own run-to-run noise, against which the with/without difference is read.
 Prints every run with the load, then per round with/without (against the mean of the
 round's two runs without; wall time of the run loop and CPU time of the process) and A/A,
-and the means.
+and the means.  The run with --live also reports its server threads' own CPU time
+(LiveView.cost, the line the view prints when it closes): what watching takes from the
+machine, measured on the threads' own clocks, so without the run-to-run noise of the
+wall times.
 """
 import argparse
 import json
@@ -55,6 +58,9 @@ def run(live: bool, out: Path) -> dict:
         if m and reader is None:
             reader = threading.Thread(target=client, args=(m.group(1),), daemon=True)
             reader.start()
+        m = re.search(r"live view closed: (\d+) requests served in ([0-9.]+) s of CPU", line)
+        if m:   # the server threads' own CPU time (LiveView.cost), not the machine's noise
+            counts["requests"], counts["server_cpu_s"] = int(m.group(1)), float(m.group(2))
     proc.wait()
     stop.set()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -80,13 +86,16 @@ def main() -> None:
             rows += trio
             base = (trio[0]["wall_s"] + trio[2]["wall_s"]) / 2
             cpu_base = (trio[0]["cpu_s"] + trio[2]["cpu_s"]) / 2
-            rounds.append({"with_over_without": trio[1]["wall_s"] / base - 1,
+            rounds.append({"server_cpu_over_wall": trio[1].get("server_cpu_s", 0.0)
+                           / trio[1]["wall_s"],
+                           "with_over_without": trio[1]["wall_s"] / base - 1,
                            "a_over_a": trio[2]["wall_s"] / trio[0]["wall_s"] - 1,
                            "cpu_with_over_without": trio[1]["cpu_s"] / cpu_base - 1})
     for k, r in enumerate(rounds):
         print(f"round {k + 1}: with --live {100 * r['with_over_without']:+.1f} %, "
               f"A/A {100 * r['a_over_a']:+.1f} %; CPU time with --live "
-              f"{100 * r['cpu_with_over_without']:+.1f} %")
+              f"{100 * r['cpu_with_over_without']:+.1f} %; the server's own CPU "
+              f"{100 * r['server_cpu_over_wall']:.2f} % of the run's wall time")
     live = [r["wall_s"] for r in rows if r["live"]]
     plain = [r["wall_s"] for r in rows if not r["live"]]
     print(f"means: without {statistics.mean(plain):.2f} s ({len(plain)} runs), with "

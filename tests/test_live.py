@@ -117,6 +117,30 @@ def test_endpoints_with_a_fake_frame(tmp_path):
         urllib.request.urlopen(base + "state.json", timeout=2)
 
 
+def test_the_view_counts_what_serving_cost(tmp_path, capsys):
+    """Every request is counted with its CPU time on its own thread -- also on a kept-alive
+    connection that is still open when the view closes -- and the closing line says it."""
+    import http.client
+
+    view = LiveView(demo_config(), tmp_path, port=0, announce=True)
+    try:
+        for _ in range(3):
+            assert _get(view.url + "state.json")[0] == 200
+        conn = http.client.HTTPConnection("127.0.0.1", view.port, timeout=10)
+        for _ in range(2):                                  # one kept-alive connection
+            conn.request("GET", "/state.json")
+            assert conn.getresponse().read()
+        c = view.cost()
+        assert c["requests"] == 5
+        # a JSON answer is tens of microseconds of CPU; a second would be a busy loop
+        assert 0.0 < c["cpu_s"] < 1.0
+    finally:
+        view.close()
+        conn.close()
+    err = capsys.readouterr().err
+    assert re.search(r"live view closed: 5 requests served in \d+\.\d{3} s of CPU", err)
+
+
 def test_resume_continues_the_plot(tmp_path):
     """A resumed run's page starts with the amplitudes so far (diagnostics.csv); the rows
     after the checkpoint, which the run computes again, replace the preloaded ones."""

@@ -22,6 +22,8 @@ run's output thread has encoded for frames/ anyway (:meth:`LiveView.frame_encode
 Encoding each frame again on a server thread took the second core from the run's
 parallel kernels: +6.1 % wall time (mean of ten rounds at 60x120; up to +19.2 %) against
 +1.2 % once the run's own PNG was served (README, "Live view in the browser").
+What watching costs is counted (:meth:`LiveView.cost`: the server threads' CPU time and
+the requests served) and said in one line when the view closes.
 """
 from __future__ import annotations
 
@@ -207,6 +209,9 @@ class LiveView:
         self._series_a: list[float] = []
         self._gen = 0                         # bumped when the series is cut (resume)
         self._png = (0, None, None)           # (counter, PNG bytes, t*) of the newest frame
+        self._requests = 0                    # served, and the server threads' CPU (s)
+        self._cpu_s = 0.0
+        self._announce = announce
         c = cfg.case
         self._static = {
             "name": cfg.name, "t_end": cfg.time.t_end, "theory": theory_curve(cfg),
@@ -219,8 +224,7 @@ class LiveView:
         self._server = _bind(host, port, self)
         self.host = host
         self.port = self._server.server_address[1]
-        self._thread = threading.Thread(target=self._server.serve_forever,
-                                        kwargs={"poll_interval": 0.2},
+        self._thread = threading.Thread(target=self._serve, args=(self._server,),
                                         name="rti-taichi-live", daemon=True)
         self._thread.start()
         if announce:
@@ -301,7 +305,7 @@ class LiveView:
         return code
 
     def close(self):
-        """Stop serving (idempotent)."""
+        """Stop serving (idempotent), and say what serving cost (:meth:`cost`)."""
         server, self._server = getattr(self, "_server", None), None
         if server is not None:
             # shutdown() waits for the serving loop; bounded, so that a stuck loop can
@@ -311,6 +315,30 @@ class LiveView:
             stopper.join(timeout=5)
             server.server_close()
             self._thread.join(timeout=5)
+            if self._announce:
+                c = self.cost()
+                print(f"rti-taichi: live view closed: {c['requests']} requests served in "
+                      f"{c['cpu_s']:.3f} s of CPU", file=sys.stderr, flush=True)
+
+    def cost(self) -> dict:
+        """What serving has cost so far: ``requests`` (count) and ``cpu_s``, the CPU time
+        (s) of the server's threads -- its loop and every connection's handler, each
+        counted by its own thread's clock (time.thread_time), so waiting for a request
+        costs nothing here.  It bounds what watching can take from the run's cores."""
+        with self._lock:
+            return {"requests": self._requests, "cpu_s": self._cpu_s}
+
+    def _spent(self, cpu_s: float, requests: int = 0) -> None:
+        with self._lock:
+            self._cpu_s += cpu_s
+            self._requests += requests
+
+    def _serve(self, server):
+        t0 = time.thread_time()
+        try:
+            server.serve_forever(poll_interval=0.2)
+        finally:
+            self._spent(time.thread_time() - t0)
 
     def __enter__(self):
         return self
@@ -433,9 +461,19 @@ class _Handler(BaseHTTPRequestHandler):
     def log_message(self, format, *args):
         pass                          # the run's terminal is not a web server log
 
+    def handle_one_request(self):
+        """One request (reading it, answering it), its CPU time counted as it ends
+        (LiveView.cost): per request, since a kept-alive connection may outlive the view."""
+        t0 = time.thread_time()
+        try:
+            super().handle_one_request()
+        finally:
+            self.server.live._spent(time.thread_time() - t0)
+
     def do_GET(self):
         url = urlsplit(self.path)
         live: LiveView = self.server.live
+        live._spent(0.0, requests=1)
         try:
             if url.path in ("/", "/index.html"):
                 self._send(page(), "text/html; charset=utf-8")
