@@ -86,13 +86,15 @@ def _wrapped(width: int, text: str) -> tuple[str, ...]:
 
 
 class MemoisedWrapper(textwrap.TextWrapper):
-    """textwrap.TextWrapper whose ``wrap`` is memoised on (width, text) when width is its
-    only option (as Taichi makes it); with any other option it is a plain TextWrapper, so
-    that a Taichi that passes more still gets what it asks for."""
+    """textwrap.TextWrapper whose ``wrap`` is memoised on (width, text) when width is the
+    only option given (as Taichi makes it: ``TextWrapper(width=80)``, then ``wrap``);
+    given any other option, positional or named, it is a plain TextWrapper, so that a
+    Taichi that passes more still gets what it asks for.  (Options set as attributes
+    after construction, which Taichi does not do, would be ignored by the memo.)"""
 
-    def __init__(self, width: int = 70, **options):
-        super().__init__(width=width, **options)
-        self._memo = not options
+    def __init__(self, *args, **options):
+        super().__init__(*args, **options)
+        self._memo = len(args) <= 1 and set(options) <= {"width"}
 
     def wrap(self, text: str) -> list[str]:
         if not self._memo:
@@ -102,11 +104,16 @@ class MemoisedWrapper(textwrap.TextWrapper):
 
 def memoise_source_snippets() -> bool:
     """Put :class:`MemoisedWrapper` in place of the TextWrapper that Taichi's AST
-    transformer formats its source snippets with; returns whether it did (False if that
-    Taichi has no such name)."""
-    from taichi.lang.ast import ast_transformer_utils as utils
-
-    if getattr(utils, "TextWrapper", None) is not textwrap.TextWrapper:
-        return getattr(utils, "TextWrapper", None) is MemoisedWrapper
+    transformer formats its source snippets with; returns whether it is in place (False
+    if this Taichi has no such module or name: then nothing is replaced)."""
+    try:
+        from taichi.lang.ast import ast_transformer_utils as utils
+    except ImportError:
+        return False
+    current = getattr(utils, "TextWrapper", None)
+    if current is MemoisedWrapper:
+        return True
+    if current is not textwrap.TextWrapper:
+        return False
     utils.TextWrapper = MemoisedWrapper
     return True
