@@ -70,13 +70,14 @@ def test_a_compile_error_still_shows_the_line_and_the_carets():
     @ti.kernel
     def broken(a: ti.types.ndarray()):
         for i in range(a.shape[0]):
-            a[i] = not_defined_anywhere + 1.0  # noqa: F821
+            a[i] = ti.static_assert(a.shape[0] < 0, "not static: an error") + 1.0
 
     with pytest.raises(ti.TaichiCompilationError) as err:
         broken(np.zeros(3))
     text = str(err.value)
-    assert "a[i] = not_defined_anywhere + 1.0" in text
-    assert "^^^^" in text and "test_runtime.py" in text
+    # the line as Taichi shows it, wrapped at 80 columns, with the carets under it
+    assert '    a[i] = ti.static_assert(a.shape[0] < 0, "' in text
+    assert "^^^^" in text and "test_runtime.py" in text and "non-static condition" in text
 
 
 CHECK = """
