@@ -105,7 +105,8 @@ _i32_1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
 
 # Host <-> fields in one kernel each, not field.from_numpy / to_numpy: Taichi compiles
 # those once for every field they are called on, and the seven of a load and two of an
-# export were ~0.25 s of every process's start-up (AST and first launch, warm cache).
+# export were ~0.27 s of every process's start-up (front end and first launch, warm
+# cache: 2026-12-22, the per-kernel table of benchmarks/startup_profile.py).
 @ti.kernel
 def _load(st: ti.template(), x: _f64_2, v: _f64_2, colour: _i32_1, rho: _f64_1, mu: _f64_1,
           p: _f64_1):

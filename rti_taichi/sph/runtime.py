@@ -60,8 +60,8 @@ def init_taichi(threads: int | None = None) -> None:
     # kept in ~/.cache/taichi to metadata.taichi.graphics, once a day -- and at every run
     # on a machine without internet, where the POST fails and is not recorded.  A
     # simulation has no business on the network: the check is off unless the user sets
-    # the variable.  (Not a speed matter: start-up with and without it, six interleaved
-    # pairs on 2026-12-22, 2.81 against 2.94 s, within the noise.)
+    # the variable.  (Not a speed matter: start-up with and without it, ten interleaved
+    # pairs, 3.01 against 3.09 s, within the noise: benchmarks/startup_ab.py, README.)
     os.environ.setdefault(VERSION_CHECK_ENV, "ON")
     memoise_source_snippets()
     ti.init(**kwargs)
@@ -73,11 +73,11 @@ def init_taichi(threads: int | None = None) -> None:
 # it compiles -- in every process, whether or not an error comes -- and wraps each source
 # line and caret line with a new textwrap.TextWrapper(width=80) each time: a line is
 # wrapped once for each of its nodes and again at every call site of an inlined ti.func.
-# That was 0.34-0.41 s of the command line's 2.9-3.6 s start-up (11 466 snippets).  The
-# wrap of a line is a pure function of (width, text), so it is memoised here: the same
-# strings, the same messages, 0.13-0.17 s (/tmp timing of 2026-12-22, quoted in the
-# README's "Performance").  If Taichi renames the class, nothing is replaced.
-SNIPPET_CACHE_LINES = 1 << 16   # distinct lines and caret lines; ~1e4 in a whole test run
+# That was 0.46-0.52 s of the command line's start-up (11 466 snippets); the wrap of a
+# line is a pure function of (width, text), so it is memoised here: the same strings, the
+# same messages, 0.15-0.20 s (benchmarks/startup_profile.py, quoted in the README's
+# "Performance").  If Taichi renames the class or the module, nothing is replaced.
+SNIPPET_CACHE_LINES = 1 << 16   # distinct lines and caret lines: 4 527 in a run with frames
 
 
 @functools.lru_cache(maxsize=SNIPPET_CACHE_LINES)
