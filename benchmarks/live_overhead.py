@@ -86,8 +86,9 @@ def main() -> None:
             rows += trio
             base = (trio[0]["wall_s"] + trio[2]["wall_s"]) / 2
             cpu_base = (trio[0]["cpu_s"] + trio[2]["cpu_s"]) / 2
-            rounds.append({"server_cpu_over_wall": trio[1].get("server_cpu_s", 0.0)
-                           / trio[1]["wall_s"],
+            if "server_cpu_s" not in trio[1]:     # a figure missing is not a zero
+                raise SystemExit("the run with --live printed no 'live view closed' line")
+            rounds.append({"server_cpu_over_wall": trio[1]["server_cpu_s"] / trio[1]["wall_s"],
                            "with_over_without": trio[1]["wall_s"] / base - 1,
                            "a_over_a": trio[2]["wall_s"] / trio[0]["wall_s"] - 1,
                            "cpu_with_over_without": trio[1]["cpu_s"] / cpu_base - 1})

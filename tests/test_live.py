@@ -123,10 +123,10 @@ def test_the_view_counts_what_serving_cost(tmp_path, capsys):
     import http.client
 
     view = LiveView(demo_config(), tmp_path, port=0, announce=True)
+    conn = http.client.HTTPConnection("127.0.0.1", view.port, timeout=10)
     try:
         for _ in range(3):
             assert _get(view.url + "state.json")[0] == 200
-        conn = http.client.HTTPConnection("127.0.0.1", view.port, timeout=10)
         for _ in range(2):                                  # one kept-alive connection
             conn.request("GET", "/state.json")
             assert conn.getresponse().read()
