@@ -138,3 +138,123 @@ def test_a_state_loads_and_exports_unchanged(counts):
     with pytest.raises(ValueError, match="shape"):
         st.load(x[:-1], v, colour, rho, mu, p)
     st.close()
+
+
+FROZEN = r"""
+import importlib._bootstrap, inspect, sys
+frame = importlib._bootstrap._call_with_frames_removed(lambda: sys._getframe(1))
+name = frame.f_code.co_filename
+before = (inspect.getmodule(frame, name), inspect.getframeinfo(frame).code_context)
+assert name not in inspect.modulesbyfile
+import rti_taichi
+after = (inspect.getmodule(frame, name), inspect.getframeinfo(frame).code_context)
+print(name, name in inspect.modulesbyfile, before == after, before, sep="|")
+"""
+
+
+def test_inspect_gives_the_same_answer_for_the_import_frame_without_the_walk():
+    """rti_taichi/__init__.py tells inspect that importlib's frozen frame has no module:
+    what inspect would find after walking sys.modules (None, no source), without it."""
+    out = subprocess.run([sys.executable, "-c", FROZEN], capture_output=True, text=True,
+                         check=True).stdout.strip().split("|")
+    assert out[0].startswith("<frozen") and out[1:] == ["True", "True", "(None, None)"]
+
+
+CLASS_KERNEL = r"""
+import rti_taichi
+from rti_taichi.sph.runtime import init_taichi
+import taichi as ti
+init_taichi()
+
+@ti.func
+def twice(x):
+    return 2 * x
+
+@ti.kernel
+def f() -> ti.i32:
+    return twice(3)
+
+@ti.data_oriented
+class A:
+    def __init__(self):
+        self.k = 5
+
+    @ti.kernel
+    def g(self) -> ti.i32:
+        return twice(self.k)
+
+print(f(), A().g())
+"""
+
+
+def test_taichi_still_tells_class_kernels_from_module_kernels(tmp_path):
+    """Taichi reads a decorator's frames to tell a kernel of a @ti.data_oriented class
+    (a method: self bound) from a module's; with the import frame known to inspect it
+    still does (a class kernel taken for a module kernel would fail to compile)."""
+    script = tmp_path / "kernels.py"     # a file: Taichi reads a kernel's source
+    script.write_text(CLASS_KERNEL)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[-2:] == ["6", "10"]
+
+
+QUICK_EXIT = r"""
+import atexit, sys
+from pathlib import Path
+mark = Path(sys.argv[1])
+atexit.register(lambda: mark.write_text("atexit ran"))
+sys.argv = ["rti-taichi", *sys.argv[2:]]
+print("before the exit", end="")      # no newline: the flush must still write it
+from rti_taichi.app.cli import console_main
+console_main()
+"""
+TINY = ["run", "--quiet", "--no-render", "--set", "time.t_end=0.05",
+        "--set", "resolution.nx=20"]
+
+
+def test_the_quick_exit_keeps_the_cache_the_exit_code_the_output_and_atexit(tmp_path):
+    """console_main ends the process with os._exit after ending Taichi's program, which
+    is when Taichi writes the offline cache: a first run into an empty cache writes every
+    kernel it compiled (a second run finds them all: it adds no file); the exit code,
+    the unterminated line on stdout and the atexit functions survive the quick exit."""
+    cache = tmp_path / "cache"
+    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(cache))
+
+    def run(name, *args):
+        mark = tmp_path / f"{name}.atexit"
+        out = subprocess.run([sys.executable, "-c", QUICK_EXIT, str(mark), *args],
+                             env=env, cwd=tmp_path, capture_output=True, text=True)
+        return out, mark.exists()
+
+    first, ran = run("a", *TINY, "-o", str(tmp_path / "a"))
+    assert first.returncode == 0, first.stderr
+    assert ran and first.stdout.startswith("before the exit")
+    assert (tmp_path / "a" / "diagnostics.csv").exists()
+    kernels = sorted(p.name for p in cache.rglob("*.tic"))
+    assert len(kernels) >= 20          # the step's kernels, compiled into an empty cache
+    second, _ = run("b", *TINY, "-o", str(tmp_path / "b"))
+    assert second.returncode == 0, second.stderr
+    assert sorted(p.name for p in cache.rglob("*.tic")) == kernels
+    bad, ran = run("c", *TINY, "-o", str(tmp_path / "c"), "--set", "solver.cfl=-1")
+    assert bad.returncode == 2 and "solver.cfl" in bad.stderr and ran
+
+
+def test_with_another_thread_alive_the_usual_exit_waits_for_it(monkeypatch):
+    """A thread still running is left to the interpreter's usual exit (which waits for
+    it), not cut short by os._exit."""
+    import threading
+
+    from rti_taichi.app import cli
+
+    monkeypatch.setattr(cli, "main", lambda: 3)
+    monkeypatch.setattr(os, "_exit", lambda code: pytest.fail("os._exit with a thread alive"))
+    stop = threading.Event()
+    worker = threading.Thread(target=stop.wait)
+    worker.start()
+    try:
+        with pytest.raises(SystemExit) as exc:
+            cli.console_main()
+        assert exc.value.code == 3
+    finally:
+        stop.set()
+        worker.join()

@@ -338,5 +338,40 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> None:
+    """The console script and ``python -m rti_taichi``: :func:`main`, then the exit.
+
+    The interpreter's teardown takes 0.12-0.15 s after a run: it finalises every
+    module of NumPy, SciPy, pyamg and Taichi one by one, and its objects, for a process
+    about to end.  Once main has returned, everything of the run is written, flushed and
+    closed (every file goes through io/output.py's atomic writes, closed there), so it skips
+    that: Taichi's program is ended first (:func:`..sph.runtime.shutdown_taichi`: it
+    writes the offline cache then), the ``atexit`` functions run, the standard streams
+    are flushed, then ``os._exit``.  Only with no other thread alive (a thread still
+    running is waited for by the usual exit, as without this) and never for ``main``
+    called from Python (the tests, the API); any failure on the way falls back to the
+    usual exit.  Measured in benchmarks/startup_ab.py (README, "Performance")."""
+    code = main()
+    code = 0 if code is None else int(code)
+    try:
+        import atexit
+        import os
+        import threading
+
+        if threading.active_count() != 1:
+            sys.exit(code)
+        from ..sph.runtime import shutdown_taichi
+
+        shutdown_taichi()
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        atexit._run_exitfuncs()
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+    except Exception:   # (SystemExit passes: that is the usual exit)
+        sys.exit(code)
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

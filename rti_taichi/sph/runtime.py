@@ -68,6 +68,21 @@ def init_taichi(threads: int | None = None) -> None:
     _initialised = True
 
 
+def shutdown_taichi() -> bool:
+    """End Taichi's program if this process started it (returns whether it did).  This is
+    when Taichi writes the kernels compiled in this process to its offline cache; it
+    otherwise does that in the interpreter's teardown, which a quick exit skips
+    (app/cli.console_main).  Taichi cannot be used afterwards."""
+    global _initialised
+    if not _initialised:
+        return False
+    import taichi as ti
+
+    ti.reset()
+    _initialised = False
+    return True
+
+
 # Taichi's AST transformer (taichi/lang/ast/ast_transformer_utils.py, 1.7) formats an
 # error-message snippet of the source for every statement and expression of every kernel
 # it compiles -- in every process, whether or not an error comes -- and wraps each source
