@@ -382,6 +382,36 @@ def test_ctrl_c_stops_the_server_and_the_run_resumes(tmp_path):
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
 
 
+def test_the_linger_s_ctrl_c_handler_needs_no_lock(monkeypatch):
+    """A signal handler runs between two bytecodes of the main thread, also while that
+    thread holds a lock: one that sets an Event deadlocked when the main thread was inside
+    that Event's wait (the browser test hung once after Ctrl-C).  The wait makes no
+    threading primitive, and a handler run in the middle of it (here: from within its
+    sleep, as a signal arriving then would) ends it, and the old handlers come back."""
+    import threading
+
+    from rti_taichi.app import live
+
+    def no_primitive(*_a, **_k):
+        raise AssertionError("the Ctrl-C path of the linger made a lock")
+
+    for name in ("Event", "Lock", "RLock", "Condition", "Semaphore"):
+        monkeypatch.setattr(threading, name, no_primitive)
+    before = signal.getsignal(signal.SIGINT)
+    sleeps = []
+
+    def sleep(seconds):
+        sleeps.append(seconds)
+        if len(sleeps) == 3:
+            signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
+
+    monkeypatch.setattr(live.time, "sleep", sleep)
+    t0 = time.monotonic()
+    live._wait_or_interrupt(600)
+    assert len(sleeps) == 3 and time.monotonic() - t0 < 5
+    assert signal.getsignal(signal.SIGINT) is before
+
+
 def test_ctrl_c_right_after_the_linger_notice_is_never_lost():
     """In a process that starts with SIGINT ignored (a background job, as CI runs us), a
     Ctrl-C sent the moment the linger's notice appears ends the wait: the handlers are in

@@ -123,21 +123,26 @@ def _wait_or_interrupt(seconds: float, announce: str = "") -> None:
     sent by someone who has read it is never lost."""
     import signal
 
-    stop = threading.Event()
+    # The handler only appends to a list: no lock.  CPython runs a handler between two
+    # bytecodes of the main thread, wherever that thread is -- also inside a lock that
+    # the handler would need.  An Event's set() from the handler, with the main thread in
+    # that Event's wait(), deadlocked on the Event's own lock (the browser test hung once
+    # after Ctrl-C: the handler's set() stuck in Condition.__enter__ called from wait()).
+    stopped: list[int] = []
     on_main = threading.current_thread() is threading.main_thread()
     # (signals reach only the main thread)
-    old = ({s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-           if on_main else {})
+    old = ({s: signal.signal(s, lambda signum, _: stopped.append(signum))
+            for s in (signal.SIGINT, signal.SIGTERM)} if on_main else {})
     try:
         if announce:
             print(announce, file=sys.stderr, flush=True)
         # in slices: CPython runs a signal's handler on the main thread only when that
         # thread runs Python code, and a signal the kernel hands to another thread (the
-        # server's) does not interrupt a lock wait -- one wait of `seconds` then slept
-        # through Ctrl-C (seen once in the browser test)
+        # server's) does not interrupt the main thread's sleep -- one wait of `seconds`
+        # then slept through Ctrl-C (seen once in the browser test)
         deadline = time.monotonic() + seconds
-        while not stop.is_set() and (left := deadline - time.monotonic()) > 0:
-            stop.wait(min(left, SIGNAL_POLL_S))
+        while not stopped and (left := deadline - time.monotonic()) > 0:
+            time.sleep(min(left, SIGNAL_POLL_S))
     finally:
         for s, h in old.items():
             signal.signal(s, h)
