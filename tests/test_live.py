@@ -397,19 +397,20 @@ def test_the_linger_s_ctrl_c_handler_needs_no_lock(monkeypatch):
 
     for name in ("Event", "Lock", "RLock", "Condition", "Semaphore"):
         monkeypatch.setattr(threading, name, no_primitive)
-    before = signal.getsignal(signal.SIGINT)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     sleeps = []
 
     def sleep(seconds):
         sleeps.append(seconds)
         if len(sleeps) == 3:
             signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
+        if len(sleeps) > 10:    # the handler did not end the wait: fail, do not spin
+            raise AssertionError("the wait went on after its Ctrl-C handler ran")
 
     monkeypatch.setattr(live.time, "sleep", sleep)
-    t0 = time.monotonic()
     live._wait_or_interrupt(600)
-    assert len(sleeps) == 3 and time.monotonic() - t0 < 5
-    assert signal.getsignal(signal.SIGINT) is before
+    assert len(sleeps) == 3
+    assert {s: signal.getsignal(s) for s in before} == before
 
 
 def test_ctrl_c_right_after_the_linger_notice_is_never_lost():

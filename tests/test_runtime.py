@@ -160,19 +160,19 @@ def test_inspect_gives_the_same_answer_for_the_import_frame_without_the_walk():
     assert out[0].startswith("<frozen") and out[1:] == ["True", "True", "(None, None)"]
 
 
-CLASS_KERNEL = r"""
-import rti_taichi
-from rti_taichi.sph.runtime import init_taichi
+KERNELS = r"""
 import taichi as ti
-init_taichi()
+
 
 @ti.func
 def twice(x):
     return 2 * x
 
+
 @ti.kernel
 def f() -> ti.i32:
     return twice(3)
+
 
 @ti.data_oriented
 class A:
@@ -182,20 +182,45 @@ class A:
     @ti.kernel
     def g(self) -> ti.i32:
         return twice(self.k)
-
-print(f(), A().g())
+"""
+CLASS_KERNEL = r"""
+import importlib._bootstrap, inspect, sys
+sys.path.insert(0, sys.argv[1])
+import rti_taichi
+frozen = importlib._bootstrap._call_with_frames_removed.__code__.co_filename
+if sys.argv[2] == "unseeded":
+    del inspect.modulesbyfile[frozen]
+import taichi.lang.kernel_impl as ki
+answers, frames = [], []
+real = ki._inside_class
+def watched(level_of_class_stackframe):
+    frames.append(sys._getframe(level_of_class_stackframe + 1).f_code.co_filename == frozen)
+    answers.append(real(level_of_class_stackframe + 1))
+    return answers[-1]
+ki._inside_class = watched
+from rti_taichi.sph.runtime import init_taichi
+init_taichi()
+import kernels_of_a_module as m
+print(answers, any(frames), m.f(), m.A().g())
 """
 
 
 def test_taichi_still_tells_class_kernels_from_module_kernels(tmp_path):
     """Taichi reads a decorator's frames to tell a kernel of a @ti.data_oriented class
-    (a method: self bound) from a module's; with the import frame known to inspect it
-    still does (a class kernel taken for a module kernel would fail to compile)."""
-    script = tmp_path / "kernels.py"     # a file: Taichi reads a kernel's source
-    script.write_text(CLASS_KERNEL)
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                         check=True).stdout.split()
-    assert out[-2:] == ["6", "10"]
+    (a method: self bound) from a module's.  Imported from a module -- where Taichi's
+    look lands in importlib's frozen frame -- its answers are the same with the frozen
+    frame known to inspect and without (and a class kernel taken for a module kernel
+    would fail to compile)."""
+    (tmp_path / "kernels_of_a_module.py").write_text(KERNELS)
+    out = {}
+    for mode in ("seeded", "unseeded"):
+        out[mode] = subprocess.run([sys.executable, "-c", CLASS_KERNEL, str(tmp_path), mode],
+                                   capture_output=True, text=True, check=True,
+                                   cwd=tmp_path).stdout.strip().splitlines()[-1]
+    assert out["seeded"] == out["unseeded"]
+    answers, rest = out["seeded"].split("] ")
+    assert "True" in answers and "False" in answers   # a class kernel and module ones
+    assert rest.split() == ["True", "6", "10"]        # the frozen frame was looked at
 
 
 QUICK_EXIT = r"""
@@ -230,11 +255,13 @@ def test_the_quick_exit_keeps_the_cache_the_exit_code_the_output_and_atexit(tmp_
     assert first.returncode == 0, first.stderr
     assert ran and first.stdout.startswith("before the exit")
     assert (tmp_path / "a" / "diagnostics.csv").exists()
-    kernels = sorted(p.name for p in cache.rglob("*.tic"))
+    kernels = {p.name: p.stat().st_mtime_ns for p in cache.rglob("*.tic")}
     assert len(kernels) >= 20          # the step's kernels, compiled into an empty cache
+    assert list(cache.rglob("ticache.tcb"))                    # and the cache's index
     second, _ = run("b", *TINY, "-o", str(tmp_path / "b"))
     assert second.returncode == 0, second.stderr
-    assert sorted(p.name for p in cache.rglob("*.tic")) == kernels
+    # every kernel found in the cache: none added, none compiled and written again
+    assert {p.name: p.stat().st_mtime_ns for p in cache.rglob("*.tic")} == kernels
     bad, ran = run("c", *TINY, "-o", str(tmp_path / "c"), "--set", "solver.cfl=-1")
     assert bad.returncode == 2 and "solver.cfl" in bad.stderr and ran
 
@@ -246,8 +273,16 @@ def test_with_another_thread_alive_the_usual_exit_waits_for_it(monkeypatch):
 
     from rti_taichi.app import cli
 
+    import atexit
+
+    from rti_taichi.sph import runtime as rt
+
+    def wrong(*_a):
+        pytest.fail("the quick exit was taken with a thread alive")
+
     monkeypatch.setattr(cli, "main", lambda: 3)
-    monkeypatch.setattr(os, "_exit", lambda code: pytest.fail("os._exit with a thread alive"))
+    for owner, name in ((os, "_exit"), (atexit, "_run_exitfuncs"), (rt, "shutdown_taichi")):
+        monkeypatch.setattr(owner, name, wrong)
     stop = threading.Event()
     worker = threading.Thread(target=stop.wait)
     worker.start()

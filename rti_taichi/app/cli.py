@@ -368,7 +368,15 @@ def console_main() -> None:
         atexit._run_exitfuncs()
         for stream in (sys.stdout, sys.stderr):
             stream.flush()
-    except Exception:   # (SystemExit passes: that is the usual exit)
+    except SystemExit:
+        raise
+    except BaseException as exc:   # (a Ctrl-C in Taichi's cache write, a full disk...)
+        try:
+            print(f"rti-taichi: warning: the quick exit failed ({type(exc).__name__}: "
+                  f"{' '.join(str(exc).split())[:200]}); exiting the usual way",
+                  file=sys.stderr)
+        except Exception:   # (no stderr to say it on)
+            pass
         sys.exit(code)
     os._exit(code)
 
