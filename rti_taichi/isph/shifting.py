@@ -28,9 +28,12 @@ from ..sph.twins import R_COINCIDENT
 
 @ti.kernel
 def compute_shift(st: ti.template(), coeff: ti.f64, umax_dt: ti.f64, max_shift: ti.f64,
-                  tangential: ti.i32, correct_velocity: ti.i32, h: ti.f64):
+                  tangential: ti.template(), correct_velocity: ti.template(), h: ti.f64):
     """st.shift = dr_i (m) and st.shift_dv = (grad v)_i . dr_i (m/s); the ghosts' velocities
-    must be filled (no-slip) when correct_velocity is set."""
+    must be filled (no-slip) when correct_velocity is set.  ``tangential`` and
+    ``correct_velocity`` (0 or 1) are compile-time: the velocity gradient's code is
+    compiled only where it is used (it was half of this kernel's compile time, at every
+    start-up, with the correction off by default; README "Performance")."""
     for i in range(st.n_fluid):
         nn = st.n_nbr[i]
         d = ti.Vector.zero(ti.f64, st.dim)
@@ -46,15 +49,17 @@ def compute_shift(st: ti.template(), coeff: ti.f64, umax_dt: ti.f64, max_shift: 
                 if r > R_COINCIDENT * h:   # coincident pairs push nowhere
                     acc += rbar * rbar / (r * r * r) * xij
             d = coeff * umax_dt * acc
-            if tangential and st.interface[i]:
-                n = st.normal[i]
-                d -= d.dot(n) * n
+            if ti.static(tangential):
+                if st.interface[i]:
+                    n = st.normal[i]
+                    d -= d.dot(n) * n
             dn = d.norm()
             if dn > max_shift:
                 d *= max_shift / dn
         dv = ti.Vector.zero(ti.f64, st.dim)
-        if correct_velocity and nn > 0:
-            dv = velocity_gradient(st, i, h) @ d
+        if ti.static(correct_velocity):
+            if nn > 0:
+                dv = velocity_gradient(st, i, h) @ d
         st.shift[i] = d
         st.shift_dv[i] = dv
 
