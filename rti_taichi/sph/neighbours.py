@@ -6,6 +6,7 @@ Particles are counted per cell in parallel, then placed in index order by a seri
 so every neighbour list comes out in the same order on every run (bit-reproducible sums).
 """
 
+import itertools
 import math
 
 import taichi as ti
@@ -35,11 +36,10 @@ def _shape(lengths, reach: float) -> tuple:
 
 
 # The stencil's rows: offsets of the cells along the axes after the first (y in 2-D,
-# (y, z) in 3-D), each row a contiguous range of cells along x.  Row q of the
-# ROW_SPAN^(dim-1) has the offsets (q % S - C, q // S - C) (S = ROW_SPAN, C =
-# CELLS_PER_REACH): y fastest.  In 2-D that is the loop dy = -C..C of before, so the
-# neighbour lists (and every sum) are unchanged.
-ROW_SPAN = 2 * CELLS_PER_REACH + 1   # cells a row of neighbours spans along each axis
+# (y, z) in 3-D), each row a contiguous range of cells along x.  In 2-D the order is
+# the loop dy = -C..C of before, so the neighbour lists (and every sum) are unchanged.
+_ROWS = {dim: [tuple(reversed(o)) for o in itertools.product(
+    range(-CELLS_PER_REACH, CELLS_PER_REACH + 1), repeat=dim - 1)] for dim in (2, 3)}
 
 
 @ti.data_oriented
@@ -113,11 +113,10 @@ class NeighbourGrid:
         return k
 
     @ti.kernel
-    def _build(self, st: ti.template(), ncell: ti.i32, nrows: ti.i32) -> ti.i32:
+    def _build(self, st: ti.template(), ncell: ti.i32) -> ti.i32:
         """``ncell`` is self.ncell as a run-time value: the trip count of the serial
         prefix sum (a serial loop of a constant trip count took LLVM 0.2 s to compile
-        at every process start, see particles.ParticleState.n_serial); ``nrows``, the
-        rows of the stencil, ROW_SPAN^(dim-1), is one too, for the same reason."""
+        at every process start, see particles.ParticleState.n_serial)."""
         ntot = st.n_fluid + st.n_ghost[None]
         for c in self.cell_count:
             self.cell_count[c] = 0
@@ -145,17 +144,11 @@ class NeighbourGrid:
             cnt = 0
             lo = ti.max(ci[0] - CELLS_PER_REACH, 0)
             hi = ti.min(ci[0] + CELLS_PER_REACH, self.ncx - 1)
-            # the rows of cells within reach (above: y fastest) as a loop, not unrolled:
-            # 5 copies of the row scan in 2-D (25 in 3-D) were most of this kernel's
-            # compile time at every start-up (README "Performance"); the same rows in
-            # the same order give the same neighbours
-            for q in range(nrows):
+            for off in ti.static(_ROWS[self.dim]):
                 cr = ci
                 inside = True
-                rest = q
                 for a in ti.static(range(1, self.dim)):
-                    cr[a] = ci[a] + rest % ROW_SPAN - CELLS_PER_REACH
-                    rest //= ROW_SPAN
+                    cr[a] = ci[a] + off[a - 1]
                     inside = inside and (0 <= cr[a] < self.nc[a])
                 if inside:
                     cr[0] = 0
@@ -173,7 +166,7 @@ class NeighbourGrid:
 
     def build(self) -> int:
         """Fill the neighbour table; raise if any particle has more than the capacity."""
-        worst = self._build(self.st, self.ncell, ROW_SPAN ** (self.dim - 1))
+        worst = self._build(self.st, self.ncell)
         if worst > self.st.nbr_cap:
             raise NeighbourOverflow(
                 f"a particle has {worst} neighbours, more than the table's capacity "
