@@ -11,7 +11,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
 
-def _no_source_for_the_import_frame() -> str:
+def _no_source_for_the_import_frame() -> None:
     """Tell ``inspect`` once that the import machinery's frame has no module and no
     source, which it finds out by itself only after a walk over all of ``sys.modules``
     -- each time it is asked.  Taichi 1.7 asks at every ``@ti.kernel`` and ``@ti.func``
@@ -22,15 +22,13 @@ def _no_source_for_the_import_frame() -> str:
     and 70 of this package's) cost 0.10-0.13 s of every start-up, measured with
     ``benchmarks/startup_ab.py`` (README, "Performance").  The answer stays the same: for
     a file that no module has, ``inspect.getmodule`` returns None with or without the
-    walk.  Set before Taichi is first imported, which is why it lives here.  Returns the
-    file name it was set for."""
+    walk.  Set before Taichi is first imported, which is why it lives here."""
     import importlib._bootstrap
     import inspect
 
     name = importlib._bootstrap._call_with_frames_removed.__code__.co_filename
     if name.startswith("<") and name.endswith(">"):   # frozen: no file, no module
         inspect.modulesbyfile.setdefault(name, "")   # sys.modules.get("") is None
-    return name
 
 
 _no_source_for_the_import_frame()

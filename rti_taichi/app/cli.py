@@ -344,7 +344,8 @@ def console_main() -> None:
     The interpreter's teardown takes 0.12-0.15 s after a run: it finalises every
     module of NumPy, SciPy, pyamg and Taichi one by one, and its objects, for a process
     about to end.  Once main has returned, everything of the run is written, flushed and
-    closed (every file goes through io/output.py's atomic writes, closed there), so it skips
+    closed (the files by io/output.py's atomic writes, the video, logs and lock by their
+    own writers before main returns; none is left to garbage collection), so it skips
     that: Taichi's program is ended first (:func:`..sph.runtime.shutdown_taichi`: it
     writes the offline cache then), the ``atexit`` functions run, the standard streams
     are flushed, then ``os._exit``.  Only with no other thread alive (a thread still
