@@ -214,11 +214,7 @@ class Run:
 
     def _diagnostics(self, sim):
         """A diagnostics row and the arrays of the current state (at r^{n+1})."""
-        from ..sph import boundary, operators
-        sim.refresh_geometry(interface=False)
-        boundary.fill_ghost_velocity_div(sim.st, sim.st.v)
-        operators.divergence_field(sim.st, sim.st.v, sim.st.div, sim.h)
-        div = sim.st.div.to_numpy()[: sim.st.n_fluid]
+        div = sim.divergence_after_projection()
         arrays = sim.fluid_arrays()
         return row(sim, arrays, div), arrays
 
@@ -521,6 +517,8 @@ def right_values(field: str, arrays: dict, sim) -> np.ndarray:
         return np.hypot(arrays["vx"], arrays["vy"])
     from ..sph.boundary import fill_ghost_velocity_noslip
     from ..sph.operators import vorticity_field
+    # the geometry at the current positions: the step left its own, at r*
+    sim.refresh_geometry(interface=False)
     fill_ghost_velocity_noslip(sim.st, sim.st.v)
-    vorticity_field(sim.st, sim.st.div, sim.h)  # geometry is fresh (see _diagnostics)
+    vorticity_field(sim.st, sim.st.div, sim.h)
     return sim.by_id(sim.st.div.to_numpy()[: sim.st.n_fluid])

@@ -21,7 +21,9 @@ colour_mode_amplitude  the same mode from the smoothed colour on a grid of cells
           growth fit (:mod:`rti_taichi.analysis.growth`) reads this column.
 kinetic_energy  sum m |v|^2 / 2 (J per m of depth in 2-D, J in 3-D); potential_energy
           sum m g y
-max_speed (m/s); div_error max |div v| (1/s) over the fluid after the projection
+max_speed (m/s); div_error max |div v^{n+1}| (1/s) over the fluid after the projection,
+          at the positions r* the step projected at
+          (:meth:`rti_taichi.isph.solver.Simulation.divergence_after_projection`)
 
 and, for a drop, :func:`laplace` (in summary.json): the pressure jump across its surface
 against Laplace's sigma / R (2-D) or 2 sigma / R (3-D).
