@@ -80,7 +80,7 @@ class Run:
         self.render_enabled = render and cfg.output.video
         self.log = log
         self.stop_signal = None
-        self.rows: list[dict] = []
+        self.table = output.CsvTable(COLUMNS)   # diagnostics.csv
         self.renderer = None
         self.writer: BackgroundWriter | None = None
         self.video_writer = None
@@ -187,11 +187,11 @@ class Run:
     def _write_diagnostics(self, inline: bool = False):
         """diagnostics.csv from the rows so far; ``inline`` on this thread (when the
         writer has failed and takes no more jobs)."""
-        args = (self.run_dir / "diagnostics.csv", COLUMNS, list(self.rows))
+        args = (self.run_dir / "diagnostics.csv", self.table.text())
         if inline:
-            output.write_csv(*args)
+            output.write_text(*args)
         else:
-            self._submit(output.write_csv, *args)
+            self._submit(output.write_text, *args)
 
     def _video(self):
         """Close the video encoded during the run, or (after a --resume, whose writer saw
@@ -221,7 +221,7 @@ class Run:
     def _checkpoint(self, sim, final=False):
         t0 = time.perf_counter()
         state = sim.get_state()
-        state["rows"] = list(self.rows)
+        state["rows"] = list(self.table.rows)
         state["frame_index"] = self.frame_index
         self._submit(self._write_checkpoint, state)
         sim.timers.output += time.perf_counter() - t0
@@ -359,7 +359,7 @@ class Run:
                                      f"particles, {self.run_dir}/config.yaml gives "
                                      f"{sim.st.n_fluid} (was the config edited?)")
             sim.set_state(state)
-            self.rows = state["rows"]
+            self.table = output.CsvTable(COLUMNS, state["rows"])
             self.frame_index = state["frame_index"]
             self.log(f"resuming from {ckpt.name} at t* = {sim.t_star:.4f} (step {sim.step_count})")
         # (re)written on resume too: a resume with --set overrides (a later t_end, another
@@ -390,7 +390,7 @@ class Run:
         try:
             if not self.resume:
                 r, arrays = self._diagnostics(sim)
-                self.rows.append(r)
+                self.table.append(r)
                 for t in cfg.snapshot_times():
                     if t <= schedule.MERGE:
                         self._submit(self._write_snapshot, t, sim.t_star, arrays)
@@ -420,7 +420,7 @@ class Run:
                         if due.snapshot is not None:
                             self._submit(self._write_snapshot, due.snapshot, sim.t_star, arrays)
                         if due.diagnostics or hit_wall:
-                            self.rows.append(r)
+                            self.table.append(r)
                             self._write_diagnostics()
                         sim.timers.output += time.perf_counter() - t0
                         if due.diagnostics or hit_wall:

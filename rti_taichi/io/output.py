@@ -283,15 +283,43 @@ def save_figure(fig, path, replace_foreign: bool = False, **savefig_kwargs) -> P
     return atomic_write_bytes(path, buf.getvalue(), replace_foreign)
 
 
-def write_csv(path, columns: list[str], rows: list[dict]) -> Path:
-    """The whole table rewritten atomically (tables are at most a few thousand rows)."""
+def csv_text(columns: list[str], rows: list[dict], header: bool = True) -> str:
+    """The CSV text of ``rows`` (floats by repr: every digit, read back exactly)."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-    w.writeheader()
+    if header:
+        w.writeheader()
     for r in rows:
         w.writerow({k: (repr(float(v)) if isinstance(v, (float, np.floating)) else v)
                     for k, v in r.items()})
-    return write_text(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_csv(path, columns: list[str], rows: list[dict]) -> Path:
+    """The whole table rewritten atomically (tables are at most a few thousand rows)."""
+    return write_text(path, csv_text(columns, rows))
+
+
+class CsvTable:
+    """A table that grows a row at a time and is written whole, atomically, after each
+    (the file of :func:`write_csv`, byte for byte), with each row formatted once, when
+    it is added.  Formatting the whole table at every write was O(rows^2): for a run's
+    101 diagnostics rows 0.18 s of Python on the output thread (against 5 ms), which
+    holds the GIL against the run loop; for 1010 rows 12.7 s."""
+
+    def __init__(self, columns: list[str], rows: list[dict] = ()):
+        self.columns = list(columns)
+        self.rows: list[dict] = []
+        self._lines = [csv_text(self.columns, [])]
+        for r in rows:
+            self.append(r)
+
+    def append(self, row: dict) -> None:
+        self.rows.append(row)
+        self._lines.append(csv_text(self.columns, [row], header=False))
+
+    def text(self) -> str:
+        return "".join(self._lines)
 
 
 # ---------------------------------------------------------------------- reading

@@ -327,9 +327,7 @@ class Simulation:
         boundary.fill_ghost_pressure(st, dt)
         project_velocity(st, self.ppe.at_step, h, dt)
         if landed:
-            # the diagnostics' divergence, while the step's geometry is at hand
-            boundary.fill_ghost_velocity_div(st, st.v)
-            operators.divergence_field(st, st.v, st.div, h)
+            self._velocity_divergence()   # the diagnostics', while this geometry is at hand
             self._div_of_step = True
         advect(st, dt)
         if s.shifting > 0:
@@ -382,12 +380,15 @@ class Simulation:
         between output times) at the current positions, on a geometry refreshed for
         it.  r* and r^{n+1} differ by (v^{n+1} - v^n) dt / 2 plus the shift, far
         below h."""
-        st = self.st
         if not self._div_of_step:
             self.refresh_geometry(interface=False)
-            boundary.fill_ghost_velocity_div(st, st.v)
-            operators.divergence_field(st, st.v, st.div, self.h)
-        return st.div.to_numpy()[: st.n_fluid]
+            self._velocity_divergence()
+        return self.st.div.to_numpy()[: self.st.n_fluid]
+
+    def _velocity_divergence(self) -> None:
+        """st.div = div v on the current geometry (its ghosts take v of their source)."""
+        boundary.fill_ghost_velocity_div(self.st, self.st.v)
+        operators.divergence_field(self.st, self.st.v, self.st.div, self.h)
 
     @property
     def y_spike(self) -> float:
