@@ -23,8 +23,8 @@ replaced.  The rule compares configurations, not code: after a change to the sol
 new ``--work``.
 
 Criterion of issue 16 (item 3): every tip within 0.003 H of the reference at every t* <= 4.
-A change at the rounding level already moves the t* = 4 spike by about 0.004 H (README,
-"Performance"), so t* = 4 is reported but read with that in mind.
+A change at the rounding level already moves the t* = 4 spike by about 0.004 H (benchmarks/HISTORY.md,
+"Fewer steps"), so t* = 4 is reported but read with that in mind.
 """
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ def _no_source_for_the_import_frame() -> None:
     too far, in importlib's frozen ``_call_with_frames_removed``; the answer is "no" (no
     source: not in a class), after that walk.  185 such decorators (115 of Taichi's own
     and 70 of this package's) cost 0.10-0.13 s of every start-up, measured with
-    ``benchmarks/startup_ab.py`` (README, "Performance").  The answer stays the same: for
+    ``benchmarks/startup_ab.py`` (benchmarks/HISTORY.md).  The answer stays the same: for
     a file that no module has, ``inspect.getmodule`` returns None with or without the
     walk.  Set before Taichi is first imported, which is why it lives here."""
     import importlib._bootstrap

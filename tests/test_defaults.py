@@ -92,7 +92,7 @@ def test_a_layout_of_another_kind_is_refused(kind, layout):
 
 
 # The CFL number of each packaged case: the value it was validated at.  The benchmark's
-# (the schema default) comes from benchmarks/step_tips.py (README, "Fewer steps"); the
+# (the schema default) comes from benchmarks/step_tips.py (benchmarks/HISTORY.md, "Fewer steps"); the
 # other cases were validated at 0.4 and keep it until they are studied the same way.
 STUDIED_CFL = {"benchmark": 1.0}
 VALIDATED_CFL = 0.4

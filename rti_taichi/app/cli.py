@@ -351,7 +351,7 @@ def console_main() -> None:
     are flushed, then ``os._exit``.  Only with no other thread alive (a thread still
     running is waited for by the usual exit, as without this) and never for ``main``
     called from Python (the tests, the API); any failure on the way falls back to the
-    usual exit.  Measured in benchmarks/startup_ab.py (README, "Performance")."""
+    usual exit.  Measured in benchmarks/startup_ab.py (benchmarks/HISTORY.md)."""
     code = main()
     code = 0 if code is None else int(code)
     try:

@@ -33,7 +33,7 @@ def compute_shift(st: ti.template(), coeff: ti.f64, umax_dt: ti.f64, max_shift: 
     must be filled (no-slip) when correct_velocity is set.  ``tangential`` and
     ``correct_velocity`` (0 or 1) are compile-time: the velocity gradient's code is
     compiled only where it is used (it was half of this kernel's compile time, at every
-    start-up, with the correction off by default; README "Performance")."""
+    start-up, with the correction off by default; benchmarks/HISTORY.md)."""
     for i in range(st.n_fluid):
         nn = st.n_nbr[i]
         d = ti.Vector.zero(ti.f64, st.dim)

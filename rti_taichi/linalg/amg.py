@@ -131,8 +131,8 @@ PROLONGATION_OMEGA = 4.0 / 3.0
 # the smoother must not overshoot, which it does not for any rho above 2/3 lambda_max
 # (omega/rho lambda_max < 2).  pyamg's estimate (restarted Lanczos, up to 5 x 15 steps)
 # was half of its setup at 100x200 (30 of 44 ms).  On the 100x200 PPE after t* = 3
-# (benchmarks/ppe_finest.py, and /tmp scripts of 2026-12-21 quoted in the README's
-# "Performance"): 10 steps x 1.05 gave the CG iterations of pyamg's hierarchy or one
+# (benchmarks/ppe_finest.py, and /tmp scripts of 2026-12-21 quoted in
+# benchmarks/HISTORY.md): 10 steps x 1.05 gave the CG iterations of pyamg's hierarchy or one
 # more, 6 steps the same within one, the Gershgorin bound rho = 2 one to three more.
 RHO_LANCZOS_STEPS = 10
 RHO_SAFETY = 1.05
@@ -195,7 +195,7 @@ def smoothed_aggregation(a: sp.csr_matrix) -> Hierarchy:
     of connection (theta 0), standard aggregation, the tentative prolongator T of the
     constant vector (fit_candidates), Jacobi smoothing P = (I - omega/rho D^-1 A) T,
     R = P^T and the Galerkin product R A P, down to :data:`MAX_COARSE` unknowns.  Two
-    departures, both for the setup's time (README, "Performance"): rho from
+    departures, both for the setup's time (benchmarks/HISTORY.md): rho from
     :func:`spectral_radius`, and no relaxation of the near-null candidates (pyamg's
     improve_candidates), which for a matrix with zero row sums relaxes A 1 = 0 from the
     exact solution and returns the constant unchanged."""

@@ -90,8 +90,8 @@ def shutdown_taichi() -> bool:
 # wrapped once for each of its nodes and again at every call site of an inlined ti.func.
 # That was 0.46-0.52 s of the command line's start-up (11 466 snippets); the wrap of a
 # line is a pure function of (width, text), so it is memoised here: the same strings, the
-# same messages, 0.15-0.20 s (benchmarks/startup_profile.py, quoted in the README's
-# "Performance").  If Taichi renames the class or the module, nothing is replaced.
+# same messages, 0.15-0.20 s (benchmarks/startup_profile.py, quoted in
+# benchmarks/HISTORY.md).  If Taichi renames the class or the module, nothing is replaced.
 SNIPPET_CACHE_LINES = 1 << 16   # distinct lines and caret lines: 4 527 in a run with frames
 
 
