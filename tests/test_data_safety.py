@@ -654,3 +654,49 @@ def test_resume_after_editing_a_time_key_in_config_yaml(tmp_path, tiny_run):
     assert res.returncode == 0, res.stderr
     assert json.loads((run / "summary.json").read_text())["t_star_end"] == pytest.approx(0.3)
     assert output.is_own(run / "config.yaml")
+
+
+def _nan_row_checkpoint(folder):
+    """A checkpoint of a small state whose second diagnostics row holds a NaN (a value
+    that could not be computed: a colour mode with an empty grid node, the tip of a phase
+    with no particle left), as the run loop keeps its rows."""
+    from tests.helpers import make_sim
+
+    sim = make_sim("resolution.nx=8")
+    state = sim.get_state()
+    state["rows"] = [{"t_star": 0.0, "y_spike": 0.5, "dt_limit": ""},
+                     {"t_star": 0.05, "y_spike": float("nan"), "dt_limit": "cfl"}]
+    state["frame_index"] = 2
+    return checkpoint.save(folder, state, sim.cfg.to_dict())
+
+
+def test_7_a_checkpoint_whose_rows_hold_nan_loads_back(tmp_path):
+    """The JSON holds the NaN as null (strict JSON); the checkpoint still checks, and its
+    rows come back with NaN, as the run had them, so that a resumed run's
+    diagnostics.csv is an uninterrupted one's.  (Until this release the checksum was
+    taken over the NaN and checked over the null: every checkpoint of such a run was
+    refused as damaged, and the run could not be resumed.)"""
+    import math
+
+    path = _nan_row_checkpoint(tmp_path)
+    assert json.loads(path.read_text())["rows"][1]["y_spike"] is None
+    rows = checkpoint.load(path)["rows"]
+    assert math.isnan(rows[1]["y_spike"]) and rows[0]["y_spike"] == 0.5
+    assert [r["dt_limit"] for r in rows] == ["", "cfl"]
+
+
+def test_7_an_earlier_releases_checkpoint_with_nan_rows_loads(tmp_path):
+    """A checkpoint written before this release (its checksum over the rows' NaN) loads."""
+    path = _nan_row_checkpoint(tmp_path)
+    meta = json.loads(path.read_text())
+    body = {k: v for k, v in meta.items() if k != "json_sha256"}
+    body["rows"] = [{k: (float("nan") if v is None else v) for k, v in r.items()}
+                    for r in body["rows"]]
+    meta["json_sha256"] = hashlib.sha256(
+        json.dumps(body, sort_keys=True, allow_nan=True).encode()).hexdigest()
+    path.write_text(json.dumps(meta, indent=2))
+    assert np.isnan(checkpoint.load(path)["rows"][1]["y_spike"])
+    meta["rows"][0]["y_spike"] = 0.25                       # and a real change is caught
+    path.write_text(json.dumps(meta, indent=2))
+    with pytest.raises(output.DataError, match="checksum mismatch"):
+        checkpoint.load(path)

@@ -2,6 +2,7 @@
 r* where the step projected, taken by the step itself when it lands on an output time,
 so that an output costs no second neighbour search, number density and correction."""
 import numpy as np
+import pytest
 
 from rti_taichi.sph import boundary, operators
 from tests.helpers import make_sim
@@ -50,15 +51,24 @@ def test_between_outputs_the_divergence_is_taken_at_the_current_positions():
     np.testing.assert_array_equal(ours, st.div.to_numpy()[: st.n_fluid])
 
 
-def test_taking_the_divergence_does_not_change_the_run():
-    """The diagnostics only read: a run whose divergence is asked for after every step
-    (refreshing the geometry between outputs) steps exactly as one never asked."""
-    a, b = make_sim("resolution.nx=20"), make_sim("resolution.nx=20")
-    t_stop = 0.2 * a.d.time_unit
-    for _ in range(6):
-        a.step(t_stop)
-        a.divergence_after_projection()
-        b.step(t_stop)
+@pytest.mark.parametrize("extra", [(), ("solver.shifting_velocity_correction=true",),
+                                   ("solver.pair_density=step",)])
+def test_taking_the_divergence_does_not_change_the_run(extra):
+    """The diagnostics only read: a run that takes the divergence at its landed steps and
+    asks for it after every step (the landed steps' value, and a refreshed geometry
+    between outputs) steps exactly as one that never takes nor asks for it -- also with
+    the shift's velocity correction (which reads ghost velocities) and the step pair
+    density (which reads the geometry's step distances)."""
+    a, b = make_sim("resolution.nx=20", *extra), make_sim("resolution.nx=20", *extra)
+    b._velocity_divergence = lambda: None          # b never takes it
+    landed = 0
+    for t_stop in (0.2, 0.4):
+        t_stop *= a.d.time_unit
+        while a.t < t_stop - 1e-12:
+            landed += a.step(t_stop).landed
+            a.divergence_after_projection()
+            b.step(t_stop)
+    assert landed == 2 and a.step_count > 4        # both paths were taken
     for name in ("x", "v"):
         np.testing.assert_array_equal(getattr(a.st, name).to_numpy()[: a.st.n_fluid],
                                       getattr(b.st, name).to_numpy()[: b.st.n_fluid])

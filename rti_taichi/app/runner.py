@@ -213,7 +213,8 @@ class Run:
             encode_frames(frames, self.run_dir / "video.mp4", fps=20)
 
     def _diagnostics(self, sim):
-        """A diagnostics row and the arrays of the current state (at r^{n+1})."""
+        """A diagnostics row and the arrays of the current state (positions r^{n+1}; the
+        divergence: Simulation.divergence_after_projection)."""
         div = sim.divergence_after_projection()
         arrays = sim.fluid_arrays()
         return row(sim, arrays, div), arrays
@@ -359,7 +360,11 @@ class Run:
                                      f"particles, {self.run_dir}/config.yaml gives "
                                      f"{sim.st.n_fluid} (was the config edited?)")
             sim.set_state(state)
-            self.table = output.CsvTable(COLUMNS, state["rows"])
+            try:
+                self.table = output.CsvTable(COLUMNS, state["rows"])
+            except ValueError as exc:   # csv: a row with a key that is not a column
+                raise RunFolderError(f"--resume: {ckpt.name}: its diagnostics rows do not "
+                                     f"fit this release's columns ({exc})") from None
             self.frame_index = state["frame_index"]
             self.log(f"resuming from {ckpt.name} at t* = {sim.t_star:.4f} (step {sim.step_count})")
         # (re)written on resume too: a resume with --set overrides (a later t_end, another

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 from pathlib import Path
@@ -117,7 +118,9 @@ def save(folder: Path, state: dict, config: dict) -> Path:
             "ppe_failures": int(state["ppe_failures"]), "ppe": ppe_meta,
             "frame_index": int(state["frame_index"]), "rows": state["rows"],
             "config_sha256": identity_hash(config), "config": config}
-    meta["json_sha256"] = _content_hash(meta)
+    # over what the file will hold: write_json stores a NaN (a diagnostics value that
+    # could not be computed) as null, and the check is made on the parsed file
+    meta["json_sha256"] = _content_hash(output.json_ready(meta))
     return output.write_json(stem.with_suffix(".json"), meta)
 
 
@@ -126,6 +129,25 @@ def _content_hash(meta: dict) -> str:
     that it is the parsed values that are checked, not their layout)."""
     body = {k: v for k, v in meta.items() if k != "json_sha256"}
     return hashlib.sha256(json.dumps(body, sort_keys=True, allow_nan=True).encode()).hexdigest()
+
+
+def _rows_with_nan(rows):
+    """The diagnostics rows as the run had them: a null is a NaN written as strict JSON
+    (diagnostics.row gives numbers and strings, never None)."""
+    if not isinstance(rows, list):
+        return rows
+    return [{k: (math.nan if v is None else v) for k, v in r.items()}
+            if isinstance(r, dict) else r for r in rows]
+
+
+def _checksum_holds(meta: dict) -> bool:
+    """The JSON's checksum matches its content -- or, for a checkpoint of a release
+    before 2026-12-22, which hashed its rows' NaN values before they were written as
+    null, the content with those nulls read as NaN."""
+    want = meta.get("json_sha256")
+    if want == _content_hash(meta):
+        return True
+    return "rows" in meta and want == _content_hash(dict(meta, rows=_rows_with_nan(meta["rows"])))
 
 
 def rotate(folder: Path, newest_step: int) -> None:
@@ -184,7 +206,7 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
                         f"{str(exc)[:80]})") from None
     _need(isinstance(meta, dict) and meta.get("format") == FORMAT, json_path, "not a checkpoint")
     _need(meta.get("version") == VERSION, json_path, f"format version {meta.get('version')!r:.20}")
-    _need(meta.get("json_sha256") == _content_hash(meta), json_path, "checksum mismatch")
+    _need(_checksum_holds(meta), json_path, "checksum mismatch")
     try:
         name = str(meta["npz"])
         _need(name == json_path.with_suffix(".npz").name, json_path, "npz name")
@@ -224,6 +246,7 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
         rows = meta["rows"]
         _need(isinstance(rows, list) and all(isinstance(r, dict) for r in rows), json_path,
               "rows")
+        rows = _rows_with_nan(rows)
         if columns is not None:
             _need(all(list(r) == list(columns) for r in rows), json_path, "row columns")
         state = {"x": x, "v": v, "p": p, "ids": ids, "t": float(meta["t"]),

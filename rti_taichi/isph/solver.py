@@ -220,6 +220,7 @@ class Simulation:
         interface geometry (the divergence and vorticity read the correction tensors),
         and the next step refreshes all of it at its own positions."""
         st, h = self.st, self.h
+        self._div_of_step = False   # a geometry of other positions than the step's r*
         t0 = time.perf_counter()
         boundary.rebuild(st, self.reach, self.periodic)
         self.grid.build()
@@ -370,8 +371,9 @@ class Simulation:
 
     # ------------------------------------------------------------ host views
     def divergence_after_projection(self) -> np.ndarray:
-        """div v (1/s) of the fluid particles (slot order) after the last projection,
-        by the corrective divergence (seed eq. (5)): at the positions r* where that step
+        """div v (1/s) of the fluid particles (slot order) after the last projection (and
+        before a shift's velocity correction, which is off by default), by the
+        corrective divergence (seed eq. (5)): at the positions r* where that step
         projected (eq. (19)), with its neighbours and correction tensors, when the step
         landed on an output time: it computes it then, for a fifth of what a geometry
         at r^{n+1} would add (neighbour search, number density, correction: at 100x200
