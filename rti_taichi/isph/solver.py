@@ -295,7 +295,6 @@ class Simulation:
 
     def step(self, t_stop: float) -> StepInfo:
         st, h, s, d = self.st, self.h, self.cfg.solver, self.d
-        self._div_of_step = False
         if s.sort_every and self.step_count and self.step_count % s.sort_every == 0:
             t0 = time.perf_counter()
             self.reorder()
