@@ -700,3 +700,65 @@ def test_7_an_earlier_releases_checkpoint_with_nan_rows_loads(tmp_path):
     path.write_text(json.dumps(meta, indent=2))
     with pytest.raises(output.DataError, match="checksum mismatch"):
         checkpoint.load(path)
+
+
+# ------------------------------------------- resume: what a review found (session 17)
+def test_a_run_killed_after_its_wall_checkpoint_takes_no_further_step(tmp_path):
+    """The run stops at the wall, its checkpoint is on disk, then the process dies before
+    summary.json (here: removed).  The resume knows from the checkpoint that the run is
+    over: no step more, no row more (it used to step past the wall)."""
+    run = tmp_path / "run"
+    wall = ["--quiet", "--no-render", "--set", "resolution.nx=16",
+            "--set", "case.interface.mean=0.2", "--set", "time.t_end=0.5"]
+    assert rti("run", *wall, "-o", run).returncode == 0
+    first = json.loads((run / "summary.json").read_text())
+    assert first["status"] == "stopped_at_wall"
+    table = (run / "diagnostics.csv").read_text()
+    (run / "summary.json").unlink()
+    res = rti("run", "--resume", run, "--no-render")
+    assert res.returncode == 0, res.stderr
+    again = json.loads((run / "summary.json").read_text())
+    assert again["status"] == "stopped_at_wall"
+    assert again["steps"] == first["steps"] and again["steps_this_session"] == 0
+    assert (run / "diagnostics.csv").read_text() == table
+
+
+def test_a_refused_resume_leaves_damaged_checkpoints_where_they_are(tmp_path, tiny_run):
+    """A damaged newest checkpoint and an edited case key: the resume is refused (exit 2)
+    and the folder is as it was (the damaged checkpoint was renamed before the check)."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    newest = checkpoint.listing(run / "checkpoints")[-1][1].with_suffix(".npz")
+    newest.write_bytes(newest.read_bytes()[:100])
+    cfg = run / "config.yaml"
+    cfg.write_text(cfg.read_text().replace("density_ratio: 1.8", "density_ratio: 5.0"))
+    before = fingerprint(run)
+    res = rti("run", "--resume", run)
+    one_line_error(res, 2, "case.density_ratio")
+    assert fingerprint(run) == before
+
+
+@pytest.mark.parametrize("text", ["[]", "7", '"done"', "{"])
+def test_resume_reads_a_damaged_summary_as_none(tmp_path, tiny_run, text):
+    """summary.json changed by someone (valid JSON that is not a mapping, or none): read
+    as no summary (it was a traceback), and, not being ours as it is, never replaced."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    (run / "summary.json").write_text(text)
+    res = rti("run", "--resume", run, "--set", "time.t_end=0.3")
+    one_line_error(res, 2, "summary.json", "not written by rti-taichi")
+    assert (run / "summary.json").read_text() == text
+
+
+def test_resume_renders_as_the_run_did(tmp_path, tiny_run):
+    """A rendered run resumed with --no-render (or the reverse) would leave a video of
+    one session only: refused in one line, nothing written."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    before = fingerprint(run)
+    one_line_error(rti("run", "--resume", run, "--no-render", "--set", "time.t_end=0.3"),
+                   2, "without --no-render")
+    assert fingerprint(run) == before
+    plain = tmp_path / "plain"
+    assert rti("run", *TINY, "--no-render", "-o", plain).returncode == 0
+    before = fingerprint(plain)
+    one_line_error(rti("run", "--resume", plain, "--set", "time.t_end=0.3"), 2,
+                   "with --no-render")
+    assert fingerprint(plain) == before

@@ -67,6 +67,8 @@ def test_reads_another_writers_variant(tmp_path):
     (lambda d: d.replace(b"end_header", b"end_hexder", 1), "end_header"),
     (lambda d: b"PK" + d, "not a PLY"),
     (lambda d: d.replace(b"element face", b"element edge", 1), "element"),
+    (lambda d: d.replace(b"property float z", b"property float z\nproperty float z", 1),
+     "named twice"),
 ])
 def test_damaged_files_are_refused_in_one_line(tmp_path, damage, message):
     v, f = _mesh(2, nv=6, nf=4)

@@ -173,3 +173,72 @@ def test_a_failing_member_does_not_stop_the_others(tmp_path):
     assert bad["error"] == "case.density_ratio: must be > 0, got -3.0"
     assert all(r["status"] == "completed" for r in rows.values())
     assert "failed" in res.stdout and "case.density_ratio: must be > 0" in res.stdout
+
+
+# ------------------------------------------- what a review found (session 17)
+ONE = {"resolution": {"nx": 16}, "time": {"t_end": 0.1},
+       "output": {"every": 0.05, "snapshot_times": [0.1], "video": False}}
+
+
+def test_a_members_log_is_never_written_through_a_link(tmp_path):
+    out = tmp_path / "out"
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.bond": [50]}, base=ONE)
+    assert rti("sweep", str(spec)).returncode == 0
+    mine = tmp_path / "notes.txt"
+    mine.write_text("my notes\n")
+    (out / "logs" / "bond=100.log").symlink_to(mine)
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.bond": [50, 100]}, base=ONE)
+    res = rti("sweep", str(spec))
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert mine.read_text() == "my notes\n"
+    rows = {r["name"]: r for r in read_table(out / "sweep.csv")}
+    assert rows["bond=100"]["status"] == "failed"
+    assert "symlink" in rows["bond=100"]["error"]
+    assert rows["bond=50"]["status"] == "completed"
+
+
+def test_a_folder_that_is_not_a_run_is_a_conflict_and_never_read(tmp_path):
+    """A user's folder under a member's name (config.yaml holding only ``name``, a
+    diagnostics.csv of theirs): the member fails saying so, the others complete, the
+    table is written, nothing of the user's is read or touched."""
+    out = tmp_path / "out"
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.bond": [50]}, base=ONE)
+    assert rti("sweep", str(spec)).returncode == 0
+    theirs = out / "bond=100"
+    theirs.mkdir()
+    (theirs / "config.yaml").write_text("name: mine\n")
+    (theirs / "diagnostics.csv").write_text("a,b\n1\n")
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.bond": [50, 100]}, base=ONE)
+    res = rti("sweep", str(spec))
+    assert res.returncode == 1 and "Traceback" not in res.stdout + res.stderr
+    rows = {r["name"]: r for r in read_table(out / "sweep.csv")}
+    assert rows["bond=100"]["status"] == "failed"
+    assert "not a run folder" in rows["bond=100"]["error"]
+    assert (theirs / "diagnostics.csv").read_text() == "a,b\n1\n"
+    assert sorted(p.name for p in theirs.iterdir()) == ["config.yaml", "diagnostics.csv"]
+
+
+def test_the_table_of_a_3d_sweep_takes_the_tips_from_z(tmp_path):
+    """3-D: the snapshot's vertical is z (it was read from y, the depth); a damaged
+    snapshot falls back to the diagnostics row instead of a traceback."""
+    out = tmp_path / "out"
+    base = {"case": {"dim": 3}, "resolution": {"nx": 8}, "time": {"t_end": 0.1},
+            "output": {"every": 0.05, "snapshot_times": [0.1], "video": False}}
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.density_ratio": [1.8]},
+                       base=base)
+    res = rti("sweep", str(spec))
+    assert res.returncode == 0, res.stdout + res.stderr
+    member = out / "density_ratio=1.8"
+    with open(member / "diagnostics.csv", newline="") as f:
+        last = list(csv.DictReader(f))[-1]
+    assert float(last["t_star"]) == pytest.approx(0.1)
+    row = read_table(out / "sweep.csv")[0]
+    assert float(row["y_spike_t0.1"]) == pytest.approx(float(last["y_spike"]), abs=1e-12)
+    assert float(row["y_bubble_t0.1"]) == pytest.approx(float(last["y_bubble"]), abs=1e-12)
+    snap = member / "snapshots" / "snapshot_t0.1.npz"
+    snap.write_bytes(snap.read_bytes()[:100])
+    (out / "sweep.csv").unlink()
+    again = rti("sweep", str(spec))
+    assert again.returncode == 0 and "Traceback" not in again.stdout + again.stderr
+    row = read_table(out / "sweep.csv")[0]
+    assert float(row["y_spike_t0.1"]) == pytest.approx(float(last["y_spike"]), abs=1e-12)

@@ -219,11 +219,15 @@ class Run:
         arrays = sim.fluid_arrays()
         return row(sim, arrays, div), arrays
 
-    def _checkpoint(self, sim, final=False):
+    def _checkpoint(self, sim, ended: str | None = None):
+        """A checkpoint of the current step; ``ended``: the run stops here for good
+        ("stopped_at_wall"), which a resume must know even if summary.json was never
+        written (a kill while the video closes)."""
         t0 = time.perf_counter()
         state = sim.get_state()
         state["rows"] = list(self.table.rows)
         state["frame_index"] = self.frame_index
+        state["ended"] = ended
         self._submit(self._write_checkpoint, state)
         sim.timers.output += time.perf_counter() - t0
 
@@ -263,6 +267,20 @@ class Run:
                                f"(from {ckpt or 'no checkpoint'})",
                 EXIT_SIGNAL[self.stop_signal])
 
+    def _check_render_matches(self, state: dict) -> None:
+        """On --resume: frames on (or off) as in the sessions before, or the video would
+        hold only some of the run (frames of one session, encoded over the other's
+        video).  The first frame is written before the first checkpoint (one writer,
+        in order), so a run that rendered has frame 0 on disk."""
+        rendered = state["frame_index"] > 0 and (self.run_dir / "frames" /
+                                                 "frame_00000.png").exists()
+        if rendered != self.render_enabled:
+            how = ("rendered frames: resume it without --no-render (and with output.video "
+                   "true)" if rendered else
+                   "did not render frames: resume it with --no-render")
+            raise RunFolderError(f"--resume: {self.run_dir} {how}, so that its video "
+                                 f"holds the whole run")
+
     def _finished(self, state: dict) -> bool:
         """On --resume: is the run already over (t_end reached, or stopped at the wall at
         this very checkpoint)?  Then nothing is recomputed or rewritten (summary.json
@@ -271,6 +289,8 @@ class Run:
         try:
             summary = json.loads((self.run_dir / "summary.json").read_text())
         except (OSError, ValueError):
+            summary = {}
+        if not isinstance(summary, dict):   # damaged: as if there were none
             summary = {}
         step, t_star = int(state["step"]), float(state["t"]) / self.cfg.derived().time_unit
         status, here = summary.get("status"), summary.get("steps") == step
@@ -341,14 +361,14 @@ class Run:
         cfg = self.cfg
         state = None
         if self.resume:
-            found = checkpoint.latest(self.run_dir,
-                                      warn=lambda m: self.log(f"warning: {m}"))
+            found = checkpoint.latest(self.run_dir)
             if found is None:
                 raise RunFolderError(f"--resume: {self.run_dir} has no checkpoint (the run "
                                      f"stopped before its first one); start it again with "
                                      f"--overwrite")
-            ckpt, state = found
+            ckpt, state, damaged = found
             checkpoint.check_config(ckpt, state, cfg.to_dict())
+            self._check_render_matches(state)
             if self._finished(state):
                 return EXIT_OK
         init_taichi()
@@ -365,6 +385,8 @@ class Run:
             except ValueError as exc:   # csv: a row with a key that is not a column
                 raise RunFolderError(f"--resume: {ckpt.name}: its diagnostics rows do not "
                                      f"fit this release's columns ({exc})") from None
+            # only now, every check passed: a refused resume leaves the folder as it was
+            checkpoint.set_aside(damaged, ckpt, warn=lambda m: self.log(f"warning: {m}"))
             self.frame_index = state["frame_index"]
             self.log(f"resuming from {ckpt.name} at t* = {sim.t_star:.4f} (step {sim.step_count})")
         # (re)written on resume too: a resume with --set overrides (a later t_end, another
@@ -403,6 +425,13 @@ class Run:
                 self.frame_index += 1
                 self._write_diagnostics()
                 self._checkpoint(sim)
+            if self.resume and state["ended"] == "stopped_at_wall":
+                # its last session stopped at the wall and was killed before summary.json
+                k = len(events)
+                status = "stopped_at_wall"
+                reason = (f"the spike tip had reached the bottom wall's 2 dx at t* = "
+                          f"{sim.t_star:.3f} ({ckpt.name}; the session that stopped there "
+                          f"ended before it wrote summary.json)")
             while k < len(events):
                 if self.stop_signal:  # arrived during the start-up: stop before a step
                     status, reason, code = self._interrupted()
@@ -432,7 +461,7 @@ class Run:
                             self._frame(sim, self.frame_index, arrays, r)
                             self.frame_index += 1
                     if due.checkpoint or hit_wall:
-                        self._checkpoint(sim)
+                        self._checkpoint(sim, "stopped_at_wall" if hit_wall else None)
                 # a signal during the last step changes nothing: the run is complete
                 stop = self.stop_signal and k < len(events)
                 if stop and not hit_wall:

@@ -57,6 +57,10 @@ RESUME_MUTABLE = ("time.", "output.", "solver.cfl", "solver.viscous_coeff",
 RESUME_FIXED_OUTPUT = ("output.frame_height", "output.right_field", "output.video")
 
 
+# a checkpoint's "ended": None while the run goes on, or how it stopped for good there
+ENDINGS = (None, "stopped_at_wall")
+
+
 class CheckpointError(DataError):
     """No usable checkpoint, a pickle, or a configuration that does not match."""
 
@@ -117,6 +121,7 @@ def save(folder: Path, state: dict, config: dict) -> Path:
             "max_speed": float(state["max_speed"]), "max_acc": float(state["max_acc"]),
             "ppe_failures": int(state["ppe_failures"]), "ppe": ppe_meta,
             "frame_index": int(state["frame_index"]), "rows": state["rows"],
+            "ended": state.get("ended"),
             "config_sha256": identity_hash(config), "config": config}
     # over what the file will hold: write_json stores a NaN (a diagnostics value that
     # could not be computed) as null, and the check is made on the parsed file
@@ -254,6 +259,8 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
                  "max_acc": float(meta["max_acc"]),
                  "ppe_failures": int(meta["ppe_failures"]), "ppe": ppe, "rows": rows,
                  "frame_index": int(meta["frame_index"]), "config": meta["config"],
+                 # absent before this release: None, the run goes on
+                 "ended": meta.get("ended"),
                  "config_sha256": str(meta["config_sha256"])}
     except (KeyError, TypeError, AttributeError, ValueError, OverflowError) as exc:
         if isinstance(exc, DataError):
@@ -262,6 +269,7 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
                         f"{str(exc)[:80]})") from None
     _need(state["frame_index"] >= 0 and state["step"] >= 0 and np.isfinite(state["t"]),
           json_path, "negative or non-finite counters")
+    _need(state["ended"] in ENDINGS, json_path, "ended")
     _need(_NAME.fullmatch(json_path.name) and int(json_path.name[5:13]) == state["step"],
           json_path, "step differs from its name")
     _need(isinstance(state["config"], dict)
@@ -270,35 +278,39 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
     return state
 
 
-def latest(run_dir: Path, warn=None, columns: list[str] | None = None
-           ) -> tuple[Path, dict] | None:
-    """The newest checkpoint that loads and checks, as (JSON path, state); damaged newer
-    ones are reported through ``warn``, passed over and set aside (renamed
-    ``ckpt_<step>.damaged.json``/``.npz``: not deleted -- someone may want to look --
-    and out of the way of the rewrite when the resumed run reaches their step).  None if
+def latest(run_dir: Path, columns: list[str] | None = None
+           ) -> tuple[Path, dict, list[tuple[Path, str]]] | None:
+    """The newest checkpoint that loads and checks, as (JSON path, state, damaged): the
+    damaged newer ones passed over, each with its problem, left where they are (the
+    caller sets them aside with :func:`set_aside` once it has decided to resume: a
+    resume refused for another reason must leave the folder as it found it).  None if
     there is none at all; CheckpointError if there are some but none is usable, or a
     pickle is present."""
     run_dir = Path(run_dir)
     refuse_pickles(run_dir)
     found = listing(run_dir / "checkpoints")
-    problems, damaged = [], []
+    damaged = []
     for _, path in reversed(found):
         try:
             state = load(path, columns)
         except DataError as exc:
-            problems.append(str(exc))
-            damaged.append(path)
+            damaged.append((path, str(exc)))
             continue
-        for bad in damaged:
-            aside = _set_aside(bad)
-            if warn:
-                warn(f"{problems[damaged.index(bad)]}; set aside as {aside}, resuming from "
-                     f"{path.name}")
-        return path, state
-    if problems:
+        return path, state, damaged
+    if damaged:
         raise CheckpointError(f"no usable checkpoint in {run_dir / 'checkpoints'} "
-                              f"({'; '.join(problems[:2])})")
+                              f"({'; '.join(m for _, m in damaged[:2])})")
     return None
+
+
+def set_aside(damaged: list[tuple[Path, str]], resumed_from: Path, warn=None) -> None:
+    """Rename the damaged checkpoints :func:`latest` passed over to
+    ``ckpt_<step>.damaged.json``/``.npz``: not deleted -- someone may want to look -- and
+    out of the way of the rewrite when the resumed run reaches their step."""
+    for bad, problem in damaged:
+        aside = _set_aside(bad)
+        if warn:
+            warn(f"{problem}; set aside as {aside}, resuming from {resumed_from.name}")
 
 
 def _set_aside(json_path: Path) -> str:

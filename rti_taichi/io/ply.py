@@ -151,6 +151,9 @@ def read_ply(path) -> tuple[np.ndarray, np.ndarray, list[str]]:
             if any(isinstance(t, tuple) for _, t in props) or \
                     not {"x", "y", "z"} <= {p for p, _ in props}:
                 raise output.DataError(f"{path}: PLY vertices without scalar x, y, z")
+            names = [p for p, _ in props]
+            if len(set(names)) != len(names):
+                raise output.DataError(f"{path}: PLY vertex property named twice")
             dt = np.dtype([(p, t) for p, t in props])
             rec = _records(path, data, offset, dt, count)
             vertices = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float64)

@@ -307,11 +307,14 @@ def config_differences(stored: dict, expected: dict, prefix: str = "") -> list[s
     return sorted(out)
 
 
-def _read_json(path: Path):
+def _read_json(path: Path) -> dict | None:
+    """The JSON mapping in ``path``; None if absent, unreadable or not a mapping (a
+    damaged record reads as no record)."""
     try:
-        return json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text())
     except (OSError, ValueError):
         return None
+    return data if isinstance(data, dict) else None
 
 
 def member_state(run_dir: Path, expected: dict | None) -> tuple[str, str]:
@@ -329,6 +332,10 @@ def member_state(run_dir: Path, expected: dict | None) -> tuple[str, str]:
     if checkpoint.pickles(run_dir / "checkpoints"):
         return "conflict", (f"{run_dir.name}/checkpoints holds a pickle, which rti-taichi "
                             f"never opens (it can run code); remove the folder to re-run")
+    from ...io.runfolder import read_marker
+    if read_marker(run_dir) is None:
+        return "conflict", (f"{run_dir} exists but is not a run folder of rti-taichi (no "
+                            f"marker); remove it or choose another sweep folder")
     try:
         stored = read_yaml(run_dir / "config.yaml")
     except ConfigError:

@@ -125,7 +125,16 @@ def run_member(spec: dict) -> dict:
         rec.update(status="interrupted", error="sweep interrupted before the member started",
                    returncode=None, wall_s=0.0)
         return rec
-    with open(log_path, "w") as log:
+    try:   # the log is written beside and renamed over at the end, as every output:
+        # never through a link, never over a file that is not ours
+        output.inside_own_folder(log_path)
+        output.refuse_foreign(log_path)
+    except output.DataError as exc:
+        rec.update(status="failed", error=str(exc), returncode=None, wall_s=0.0)
+        output.write_json(spec["record"], rec)
+        return rec
+    tmp_log = output.tmp_path(log_path)
+    with open(tmp_log, "w") as log:
         log.write("$ " + shlex.join(cmd) + "\n")
         log.flush()
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -138,7 +147,8 @@ def run_member(spec: dict) -> dict:
             with _children_lock:
                 _children.discard(proc)
     wall = time.time() - t0
-    text = log_path.read_text(errors="replace")
+    text = tmp_log.read_text(errors="replace")
+    output.commit(tmp_log, log_path)
     summary = None
     after = _stat_key(sp)
     if after is not None and after != before:  # written by this attempt, not a stale one

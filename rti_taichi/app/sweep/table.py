@@ -45,14 +45,14 @@ def member_growth(info: "MemberInfo") -> dict:
 
 
 def _snapshot_tips(run_dir: Path, t: float, rows: list[dict]) -> tuple[float, float]:
-    from ...isph.diagnostics import tips
+    from ...isph.diagnostics import tips, vertical
 
     snap = run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
     if snap.is_file():
-        try:
-            with np.load(snap) as z:
-                return tips(z["y"], z["phase"])
-        except (OSError, ValueError, KeyError):
+        try:   # a damaged snapshot: the diagnostics row below, if there is one
+            z = output.load_npz(snap, ("y", "phase"), "snapshot")
+            return tips(vertical(z), z["phase"])
+        except output.DataError:
             pass
     for r in rows:  # a diagnostics row at that time
         if abs(float(r["t_star"]) - t) < 1e-7:
@@ -82,7 +82,10 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
     summary = summary if isinstance(summary, dict) else {}
     rows = []
     if rec and (m.run_dir / "diagnostics.csv").is_file():
-        rows = output.read_csv(m.run_dir / "diagnostics.csv")
+        try:
+            rows = output.read_csv(m.run_dir / "diagnostics.csv", ("t_star",))
+        except output.DataError as exc:   # this member's row says so; the others go on
+            rec = dict(rec, error=(rec.get("error") or "") + f" (table: {exc})")
     info.rows = rows
     out["status"] = rec.get("status", "pending")
     out["error"] = rec.get("error", "")
