@@ -232,3 +232,10 @@ def test_a_run_uses_one_blas_thread_when_numpy_came_first(tmp_path):
     # NumPy's library has its threads back (SciPy's, loaded after `import rti_taichi`,
     # started with the one thread of rti_taichi/__init__.py's OPENBLAS_NUM_THREADS)
     assert {k: out["after"][k] for k in out["before"]} == out["before"]
+
+
+def test_a_folder_of_the_wrong_type_is_named_in_the_error():
+    import rti_taichi
+    for call in (lambda: rti_taichi.run("demo", 5), lambda: rti_taichi.load_run(5)):
+        with pytest.raises(TypeError, match="folder \\(str or os.PathLike\\), got int 5"):
+            call()

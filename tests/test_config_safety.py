@@ -490,3 +490,63 @@ def test_cli_prints_one_line_and_exits_2(tmp_path, args, parts):
     assert "Traceback" not in res.stdout + res.stderr
     assert not (tmp_path / "renders").exists()
     assert time.perf_counter() - t0 < 60
+
+
+# ----------------------------------------- what a review found (session 17)
+def test_a_dotted_key_in_a_file_says_how_to_nest_it(tmp_path):
+    """It used to suggest the very key it refused ("did you mean 'case.bond'?")."""
+    path = tmp_path / "c.yaml"
+    path.write_text("case.bond: 3\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    assert "nest it: case: {bond: ...}" in one_line(err.value)
+    with pytest.raises(ConfigError) as err:
+        load_config(data={"case": {"interface.mean": 0.9}})
+    assert "case: {interface: {mean: ...}}" in one_line(err.value)
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=["CASE.BOND=3"])
+    assert "did you mean 'case.bond'" in one_line(err.value)
+
+
+@pytest.mark.parametrize("text", ["case=", "case=3", "solver=[1]"])
+def test_a_section_set_to_a_non_mapping_is_refused(text):
+    """``--set case=`` used to drop every case key of the file, silently."""
+    with pytest.raises(ConfigError) as err:
+        parse_override(text)
+    assert "a section" in one_line(err.value)
+    assert parse_override("case={bond: 3}") == ("case", {"bond": 3})
+
+
+def test_an_override_without_a_key_is_refused():
+    with pytest.raises(ConfigError) as err:
+        parse_override("=3")
+    assert "KEY=VALUE" in one_line(err.value)
+
+
+def test_a_drop_keeps_one_spacing_from_the_walls():
+    """The outer ring (shell) lies dx/2 outside R: R = 0.48 at 24 across started
+    particles outside the box (exit 3 at step 1); R + dx <= half the side is accepted,
+    a hair more refused, in 2-D and 3-D."""
+    for dim, nx in ((2, 24), (3, 12)):
+        room = 0.5 - 1 / nx
+        base = ["case.kind=droplet", f"case.dim={dim}", f"resolution.nx={nx}"]
+        load_config(overrides=base + [f"case.drop_radius={room}"])
+        with pytest.raises(ConfigError) as err:
+            load_config(overrides=base + [f"case.drop_radius={room + 1e-6}"])
+        assert err.value.key == "case.drop_radius" and "one spacing" in str(err.value)
+
+
+@pytest.mark.parametrize("dim,at_rest", [(2, 28), (3, 122)])
+def test_a_neighbour_table_smaller_than_at_rest_is_refused(dim, at_rest):
+    """It used to be accepted, then stop the run at step 0 (exit 3)."""
+    base = [f"case.dim={dim}", "resolution.nx=12"]
+    load_config(overrides=base + [f"solver.neighbour_capacity={at_rest}"])
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=base + [f"solver.neighbour_capacity={at_rest - 1}"])
+    assert err.value.key == "solver.neighbour_capacity" and str(at_rest) in str(err.value)
+
+
+def test_the_rings_hint_in_3d_lists_the_kinds_layouts():
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=["case.dim=3", "case.kind=droplet", "case.layout=rings"])
+    assert "auto, lattice, shells" in one_line(err.value)

@@ -325,3 +325,18 @@ def test_checkpoint_of_an_earlier_release_restores_and_checkpoints_again():
         for x, y in zip(first.levels, h.levels):
             assert (x.A != y.A).nnz == 0
             assert x.P is None or (x.P != y.P).nnz == 0
+
+
+def test_a_run_of_at_most_max_coarse_particles_steps():
+    """8 x 16 = 128 unknowns, fewer than MAX_COARSE: the hierarchy is its coarse solve
+    alone (no level to smooth; with_finest used to index a missing level) and CG with
+    it, the pseudo-inverse of the matrix the hierarchy was built on, converges."""
+    from rti_taichi.linalg.amg import MAX_COARSE, VCycle, smoothed_aggregation
+
+    sim = make_sim("resolution.nx=8")
+    assert sim.st.n_fluid <= MAX_COARSE
+    for _ in range(5):
+        info = sim.step(10.0)
+        assert info.ppe_converged
+    m = VCycle(smoothed_aggregation(sim.ppe.proxy().copy()))
+    assert m.levels == [] and m.with_finest(sim.ppe.proxy()) is m

@@ -82,6 +82,16 @@ def test_unknown_grid_key_is_a_one_line_error(tmp_path):
     assert res.returncode == 2 and "case.bond: expected a non-empty list" in res.stderr
 
 
+def test_true_and_1_are_two_values_of_a_grid_and_1_and_1_0_one(tmp_path):
+    spec = write_sweep(tmp_path / "g.yaml", tmp_path / "out",
+                       grid={"output.video": [True, 1]})
+    assert len(load_sweep(spec).members) == 2
+    spec = write_sweep(tmp_path / "g.yaml", tmp_path / "out",
+                       grid={"case.bond": [1, 1.0]})
+    with pytest.raises(Exception, match="listed twice"):
+        load_sweep(spec)
+
+
 def test_the_table_uses_the_one_growth_fit():
     """sweep.csv's growth columns are analysis.growth.measure's (the fit of analyze and
     the studies); where there is no rate, growth_fit says why instead."""

@@ -136,6 +136,15 @@ class _FrameObserver:
         pass
 
 
+def _folder(value, what: str) -> Path:
+    """A folder argument as a Path; TypeError naming the argument for anything but a
+    str or os.PathLike (Path() alone says only what it expected)."""
+    if not isinstance(value, (str, os.PathLike)):
+        raise TypeError(f"{what}: a folder (str or os.PathLike), got "
+                        f"{type(value).__name__} {value!r:.60}")
+    return Path(value).expanduser()
+
+
 def _quiet_log(*_args, **_kwargs):
     pass
 
@@ -171,7 +180,7 @@ def run(case_or_config: str | os.PathLike | Mapping | Config | None = None,
         warnings.warn(f"rti-taichi: {w}", stacklevel=2)
     if quiet:
         cfg.output.progress = False
-    run_dir = Path(folder).expanduser() if folder is not None else default_run_dir(cfg)
+    run_dir = _folder(folder, "run: folder") if folder is not None else default_run_dir(cfg)
     try:
         lock = prepare_folder(run_dir, overwrite, False)
     except RunFolderError as exc:  # the same refusal, in this API's words
@@ -303,7 +312,7 @@ def load_run(folder: str | os.PathLike) -> RunResult:
     """The :class:`RunResult` of a finished run folder (one :func:`run` or ``rti-taichi
     run`` wrote).  RunFolderError (one line) if ``folder`` is not a run folder of this
     program or its run has not ended (no summary.json); DataError for a damaged file."""
-    given = Path(folder).expanduser()
+    given = _folder(folder, "load_run: folder")
     require_run_folder(given, given, "load_run: ")
     real = resolve(given)
     summary_path = real / "summary.json"

@@ -44,6 +44,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"rti-taichi: error: {' '.join(str(message).split())}\n")
 
 
+# the top-level --help's description (the module docstring is for readers of the code)
+DESCRIPTION = ("Incompressible SPH simulations of the Rayleigh-Taylor instability: run a "
+               "case, analyse, render, compare, study and sweep.")
+
+
 class _MainParser(_Parser):
     def parse_args(self, args=None, namespace=None):
         # an unknown option after a command is the command's error (argparse would show
@@ -306,7 +311,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser for the command line ``argv``: with every command when ``argv`` is None
     or names no known command (help, usage errors, the list of choices), else with the
     named command's alone -- the result of parsing ``argv`` is the same."""
-    parser = _MainParser(prog="rti-taichi", description=__doc__.splitlines()[0])
+    parser = _MainParser(prog="rti-taichi", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"rti-taichi {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     named = None if argv is None else _command_of(argv)

@@ -22,6 +22,13 @@ from .yaml_loading import _MAX_FILE_BYTES, _load_yaml, read_yaml
 
 def _unknown(path: str) -> ConfigError:
     """The error of an unknown key, with the closest known one as a suggestion."""
+    if path in ALL_KEYS:   # a dotted key where a file or a mapping nests its sections
+        parts = path.split(".")
+        nested = ": {".join(parts) + ": ..." + "}" * (len(parts) - 1)
+        return ConfigError(path, f"a dotted key is for --set (or the API's overrides); in "
+                                 f"a file or a mapping nest it: {nested}")
+    if path.lower() in ALL_KEYS:
+        return ConfigError(path, f"unknown key (did you mean '{path.lower()}'?)")
     parent, _, last = path.rpartition(".")
     # first a sibling in the same section ("case.densty_ratio" -> "case.density_ratio"),
     # then the same name in another section ("solver.reynolds" -> "case.reynolds"), then
@@ -144,6 +151,8 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ConfigError(text, "an override must look like KEY=VALUE")
     key, raw = text.split("=", 1)
     key = key.strip()
+    if not key:
+        raise ConfigError(text, "an override must look like KEY=VALUE (no key before =)")
     if key not in ALL_KEYS:
         raise _unknown(key)
     if len(raw) > _MAX_FILE_BYTES:
@@ -152,6 +161,10 @@ def parse_override(text: str) -> tuple[str, Any]:
         value = _load_yaml(raw, "the value") if raw.strip() else None
     except ConfigError as exc:
         raise ConfigError(key, f"cannot parse value {_shown(raw)} as YAML: {exc}") from None
+    if key in SECTIONS and not isinstance(value, dict):
+        # (null would drop every key the case file gives the section)
+        raise ConfigError(key, f"a section: set one of its keys ({key}.KEY=VALUE) or give "
+                               f"a mapping, got {_shown(value)}")
     return key, value
 
 

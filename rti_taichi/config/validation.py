@@ -3,7 +3,7 @@ between keys and the resources; every failure one :class:`ConfigError` naming a 
 from __future__ import annotations
 
 from .bounds import (_BYTES_PER_PARTICLE, _MAX_PARTICLES, _check_bounds, _check_resources,
-                     resource_estimate)
+                     lattice_points_within, resource_estimate)
 from .errors import ConfigError, _shown
 from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get, box_lengths
 
@@ -50,8 +50,9 @@ def _check_dimension(cfg: Config) -> None:
                               f"one of sin, cos")
         return
     if c.layout in LAYOUTS_2D_ONLY:
-        raise ConfigError("case.layout", f"{c.layout} is 2-D only; in 3-D a case starts "
-                                         f"from the lattice (auto, lattice or, rti, columns)")
+        own = [k for k in ("auto", *LAYOUTS_OF_KIND[c.kind]) if k not in LAYOUTS_2D_ONLY]
+        raise ConfigError("case.layout", f"{c.layout} is 2-D only; in 3-D a {c.kind} case "
+                                         f"takes one of {', '.join(own)}")
     if cfg.output.right_field == "vorticity":
         raise ConfigError("output.right_field", "vorticity is a scalar only in 2-D; in 3-D "
                                                 "one of pressure, speed")
@@ -108,12 +109,26 @@ def _check_geometry(cfg: Config, n_particles: int, bytes_per_particle: int) -> l
                               f"(0, {c.height:g})")
     if c.kind == "droplet":
         r = c.drop_radius * c.width
-        if not 0 < r < 0.5 * min(box_lengths(c)):
-            raise ConfigError("case.drop_radius", f"the drop must fit in the box, got {c.drop_radius}")
+        dx = c.width / cfg.resolution.nx
+        # the outer ring (shell) of the drop lies dx/2 outside R, and no particle starts
+        # nearer a wall than the lattice's dx/2: R + dx at most half the shortest side
+        room = 0.5 * min(box_lengths(c)) - dx
+        if not 0 < r <= room * (1 + 1e-12):
+            raise ConfigError("case.drop_radius",
+                              f"the drop must fit in the box, one spacing from its walls: "
+                              f"at most {room / c.width:.4g} at nx = {cfg.resolution.nx}, got "
+                              f"{c.drop_radius}")
+    cap = cfg.solver.neighbour_capacity
+    at_rest = lattice_points_within(3.0 * cfg.solver.h_over_dx, c.dim) - 1
+    if 0 < cap < at_rest:
+        raise ConfigError("solver.neighbour_capacity",
+                          f"{cap} slots are fewer than the {at_rest} neighbours a particle "
+                          f"has at rest (support 3h, h/dx = {cfg.solver.h_over_dx:g}, "
+                          f"{c.dim}-D); 0 sizes the table automatically")
     for t in o.snapshot_times or []:
         if t < 0 or t > cfg.time.t_end + 1e-12:
             raise ConfigError("output.snapshot_times",
-                              f"{t:g} is outside [0, t_end = {cfg.time.t_end:g}]")
+                              f"{t!r} is outside [0, t_end = {cfg.time.t_end!r}]")
     return warnings
 
 

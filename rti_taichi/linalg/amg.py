@@ -90,6 +90,13 @@ class VCycle:
         CG iterations (a hierarchy built for it: 11; ``benchmarks/ppe_finest.py``), for
         the cost of the proxy alone (a Taichi pass over the matrix,
         :func:`rti_taichi.isph.pressure._sparsify`)."""
+        if not self.levels:
+            # at most MAX_COARSE unknowns: the hierarchy is its coarse solve alone, the
+            # pseudo-inverse of the matrix it was built on; no level to smooth
+            if a.shape != (self.n, self.n):
+                raise ValueError(f"finest matrix {a.shape} for a hierarchy of {self.n} "
+                                 f"unknowns")
+            return self
         out = copy.copy(self)
         out.levels = list(self.levels)
         n, r, p = self.levels[0][4:]

@@ -186,7 +186,8 @@ def _read_grid(where: str, data: dict) -> list[tuple[str, list]]:
                              f"got {values!r}")
         seen = []
         for v in values:
-            if v in seen:
+            # true == 1 in Python, but they are different settings (1 and 1.0 are not)
+            if any(s == v and isinstance(s, bool) == isinstance(v, bool) for s in seen):
                 raise SweepError(f"{where}: grid: {k}: value {v!r} is listed twice")
             seen.append(v)
         grid_items.append((k, values))

@@ -146,7 +146,8 @@ def _amplitude_plot(ax, sw: Sweep, infos: list[MemberInfo]) -> None:
     ax.set_xlabel("t* = t sqrt(g/H)")
     ax.set_ylabel(f"{shown} / a0")
     ax.set_title(f"sweep {sw.name}: amplitude")
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:   # (no member with rows: nothing to label)
+        ax.legend(fontsize=7)
 
 
 def _rate_plot(ax, sw: Sweep, infos: list[MemberInfo]) -> None:
