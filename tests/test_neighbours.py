@@ -29,6 +29,17 @@ def test_lists_are_exactly_the_particles_within_the_support(sides):
 
 
 def test_overflow_is_a_clear_error():
-    sim = make_sim("resolution.nx=16", "solver.neighbour_capacity=10")
+    """A table that holds the lattice's neighbours (28 at h = dx; fewer is refused by the
+    configuration) overflows when the particles crowd together: here all of them
+    squeezed into 0.7 of the box, twice the lattice's density."""
+    from rti_taichi.config import ConfigError
+
+    with pytest.raises(ConfigError, match="fewer than the 28 neighbours"):
+        make_sim("resolution.nx=16", "solver.neighbour_capacity=27")
+    sim = make_sim("resolution.nx=16", "solver.neighbour_capacity=28")
+    st = sim.st
+    x = st.x.to_numpy()
+    x[: st.n_fluid] *= 0.7
+    st.x.from_numpy(x)
     with pytest.raises(NeighbourOverflow, match="raise solver.neighbour_capacity"):
         sim.refresh_geometry()

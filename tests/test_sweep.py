@@ -205,6 +205,34 @@ def test_a_members_log_is_never_written_through_a_link(tmp_path):
     assert rows["bond=100"]["status"] == "failed"
     assert "symlink" in rows["bond=100"]["error"]
     assert rows["bond=50"]["status"] == "completed"
+    # a plain file of the user's under the name: refused too; a log as a member writes
+    # it (an earlier release's, which recorded none in the manifest): taken as ours
+    (out / "logs" / "bond=100.log").unlink()
+    (out / "logs" / "bond=100.log").write_text("my other notes\n")
+    res = rti("sweep", str(spec))
+    assert res.returncode == 1 and "was not written by rti-taichi" in res.stdout
+    assert (out / "logs" / "bond=100.log").read_text() == "my other notes\n"
+    (out / "logs" / "bond=100.log").write_text("$ /usr/bin/python3 -m rti_taichi run "
+                                                "--quiet base.yaml\n")
+    res = rti("sweep", str(spec))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "completed" in (out / "logs" / "bond=100.log").read_text()
+
+
+def test_a_member_resumes_with_frames_as_it_began(tmp_path):
+    """A sweep run with --render, a member killed after its last checkpoint (no
+    summary.json), the sweep re-run without --render: the member resumes with frames
+    (it used to be passed --no-render, which the resume refuses)."""
+    out = tmp_path / "out"
+    base = json.loads(json.dumps(ONE))
+    base["output"].update(video=True, frame_height=64)
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.bond": [50]}, base=base)
+    assert rti("sweep", str(spec), "--render").returncode == 0
+    (out / "bond=50" / "summary.json").unlink()
+    res = rti("sweep", str(spec))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert (out / "bond=50" / "video.mp4").stat().st_size > 0
+    assert json.loads((out / "bond=50" / "summary.json").read_text())["status"] == "completed"
 
 
 def test_a_folder_that_is_not_a_run_is_a_conflict_and_never_read(tmp_path):

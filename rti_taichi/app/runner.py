@@ -297,8 +297,10 @@ class Run:
         if not (here and (status == "stopped_at_wall" or (
                 status == "completed" and t_star >= self.cfg.time.t_end - schedule.MERGE))):
             return False  # (also: killed after its last checkpoint, before summary.json)
+        more = ("it stopped at the wall" if status == "stopped_at_wall" else
+                "raise time.t_end with --set to continue it")
         self.log(f"nothing to do: {self.run_dir} already ended at t* = {t_star:.4f} "
-                 f"(step {step}); raise time.t_end with --set to continue it")
+                 f"(step {step}); {more}")
         self.frame_index = state["frame_index"]
         if not (self.run_dir / "video.mp4").exists():
             self._video()

@@ -46,6 +46,9 @@ def _unknown(path: str) -> ConfigError:
     return ConfigError(path, f"unknown key{hint}")
 
 
+# every key that is a section (case, case.interface, ...): those with keys below them
+_SECTION_KEYS = frozenset(k.rpartition(".")[0] for k in ALL_KEYS if "." in k)
+
 _FLOAT_TEXT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+")
 # The one list key, output.snapshot_times: the longest case asks for 21 times; a list
 # is sorted and scanned at every output time, so its length is bounded too.
@@ -161,7 +164,7 @@ def parse_override(text: str) -> tuple[str, Any]:
         value = _load_yaml(raw, "the value") if raw.strip() else None
     except ConfigError as exc:
         raise ConfigError(key, f"cannot parse value {_shown(raw)} as YAML: {exc}") from None
-    if key in SECTIONS and not isinstance(value, dict):
+    if key in _SECTION_KEYS and not isinstance(value, dict):
         # (null would drop every key the case file gives the section)
         raise ConfigError(key, f"a section: set one of its keys ({key}.KEY=VALUE) or give "
                                f"a mapping, got {_shown(value)}")

@@ -2,8 +2,8 @@
 between keys and the resources; every failure one :class:`ConfigError` naming a key."""
 from __future__ import annotations
 
-from .bounds import (_BYTES_PER_PARTICLE, _MAX_PARTICLES, _check_bounds, _check_resources,
-                     lattice_points_within, resource_estimate)
+from .bounds import (_BYTES_PER_PARTICLE, _MAX_PARTICLES, SUPPORT_OVER_H, _check_bounds,
+                     _check_resources, lattice_points_within, resource_estimate)
 from .errors import ConfigError, _shown
 from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get, box_lengths
 
@@ -119,7 +119,9 @@ def _check_geometry(cfg: Config, n_particles: int, bytes_per_particle: int) -> l
                               f"at most {room / c.width:.4g} at nx = {cfg.resolution.nx}, got "
                               f"{c.drop_radius}")
     cap = cfg.solver.neighbour_capacity
-    at_rest = lattice_points_within(3.0 * cfg.solver.h_over_dx, c.dim) - 1
+    # the lattice points of the closed ball: those at exactly 3h are within the search's
+    # strict < 3h or not by rounding, so the table must hold them
+    at_rest = lattice_points_within(SUPPORT_OVER_H * cfg.solver.h_over_dx, c.dim) - 1
     if 0 < cap < at_rest:
         raise ConfigError("solver.neighbour_capacity",
                           f"{cap} slots are fewer than the {at_rest} neighbours a particle "

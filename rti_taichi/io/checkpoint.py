@@ -269,7 +269,7 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
                         f"{str(exc)[:80]})") from None
     _need(state["frame_index"] >= 0 and state["step"] >= 0 and np.isfinite(state["t"]),
           json_path, "negative or non-finite counters")
-    _need(state["ended"] in ENDINGS, json_path, "ended")
+    _need(state["ended"] in ENDINGS, json_path, f"ended: {str(state['ended'])[:40]!r}")
     _need(_NAME.fullmatch(json_path.name) and int(json_path.name[5:13]) == state["step"],
           json_path, "step differs from its name")
     _need(isinstance(state["config"], dict)

@@ -79,7 +79,7 @@ def owning_run_folder(path) -> Path | None:
     return None
 
 
-def _open_no_follow(path: Path, flags: int) -> int:
+def open_no_follow(path: Path, flags: int) -> int:
     """An fd of ``path`` that is a regular file (created if O_CREAT), never through a
     symlink: a shared run folder may hold a link to a user's file under one of our
     names."""
@@ -107,7 +107,7 @@ def record(path, st: os.stat_result | None = None) -> None:
     line = json.dumps({"path": rel, "size": st.st_size, "mtime_ns": st.st_mtime_ns}) + "\n"
     with _manifest_lock:
         entries = read_manifest(root)
-        fd = _open_no_follow(Path(root) / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        fd = open_no_follow(Path(root) / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
         try:
             os.write(fd, line.encode())
             size = os.fstat(fd).st_size
@@ -136,7 +136,7 @@ def read_manifest(root) -> dict[str, set[tuple[int, int]]]:
     out: dict[str, set[tuple[int, int]]] = {}
     if st.st_size > MAX_READ_BYTES:
         return out
-    fd = _open_no_follow(path, os.O_RDONLY)
+    fd = open_no_follow(path, os.O_RDONLY)
     with os.fdopen(fd, "rb") as f:
         text = f.read().decode("utf-8", errors="replace")
     for line in text.splitlines():

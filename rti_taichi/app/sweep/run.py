@@ -95,6 +95,25 @@ def _stat_key(path: Path):
     return (st.st_ino, st.st_mtime_ns, st.st_size)
 
 
+def _open_log(path: Path) -> int:
+    """The member's log, opened for writing in place (so that it can be followed while
+    the member runs): never through a link (a shared sweep folder may hold one under our
+    name), never over a file that is not ours.  Ours: recorded in the sweep folder's
+    manifest, or -- a log whose writer was killed before recording it, or an earlier
+    release's, which recorded none -- a regular file that starts as every log does,
+    with the command of a member run."""
+    output.inside_own_folder(path)
+    if os.path.lexists(path) and not output.is_own(path):
+        try:
+            with open(path, "rb") as f:   # (inside_own_folder: not a link)
+                head = f.read(200)
+        except OSError:
+            head = b""
+        if not (head.startswith(b"$ ") and b" -m rti_taichi run " in head):
+            output.refuse_foreign(path)
+    return output.open_no_follow(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+
+
 def run_member(spec: dict) -> dict:
     """Run one member in its own ``python -m rti_taichi run`` process; return its record.
 
@@ -125,16 +144,13 @@ def run_member(spec: dict) -> dict:
         rec.update(status="interrupted", error="sweep interrupted before the member started",
                    returncode=None, wall_s=0.0)
         return rec
-    try:   # the log is written beside and renamed over at the end, as every output:
-        # never through a link, never over a file that is not ours
-        output.inside_own_folder(log_path)
-        output.refuse_foreign(log_path)
+    try:
+        fd = _open_log(log_path)
     except output.DataError as exc:
         rec.update(status="failed", error=str(exc), returncode=None, wall_s=0.0)
         output.write_json(spec["record"], rec)
         return rec
-    tmp_log = output.tmp_path(log_path)
-    with open(tmp_log, "w") as log:
+    with os.fdopen(fd, "w") as log:
         log.write("$ " + shlex.join(cmd) + "\n")
         log.flush()
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -147,8 +163,8 @@ def run_member(spec: dict) -> dict:
             with _children_lock:
                 _children.discard(proc)
     wall = time.time() - t0
-    text = tmp_log.read_text(errors="replace")
-    output.commit(tmp_log, log_path)
+    output.record(log_path)
+    text = log_path.read_text(errors="replace")
     summary = None
     after = _stat_key(sp)
     if after is not None and after != before:  # written by this attempt, not a stale one
@@ -310,8 +326,15 @@ def _plan(infos: list[MemberInfo], folder: Path, base_yaml: Path, render: bool):
                                        + float(summary.get("startup_s", 0.0)), 3)}
             skipped.append(rec)
             continue
+        member_render = bool(render)
+        if state == "resume":
+            # a resumed member renders as its first session did (else its video would
+            # hold one session only, and the run refuses): --render is for new members
+            member_render = (m.run_dir / "frames" / "frame_00000.png").exists()
+            if member_render != bool(render):
+                why += f"; {'with' if member_render else 'without'} frames, as it began"
         todo.append({"name": m.name, "run_dir": str(m.run_dir), "base_yaml": str(base_yaml),
-                     "set_args": m.set_args(), "mode": state, "render": bool(render),
+                     "set_args": m.set_args(), "mode": state, "render": member_render,
                      "threads": None, "log": str(folder / "logs" / f"{m.name}.log"),
                      "record": str(folder / "logs" / f"{m.name}.json"), "why": why})
     return todo, skipped, conflicts

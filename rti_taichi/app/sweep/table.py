@@ -83,7 +83,8 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
     rows = []
     if rec and (m.run_dir / "diagnostics.csv").is_file():
         try:
-            rows = output.read_csv(m.run_dir / "diagnostics.csv", ("t_star",))
+            rows = output.read_csv(m.run_dir / "diagnostics.csv",
+                                   ("t_star", "y_spike", "y_bubble"))
         except output.DataError as exc:   # this member's row says so; the others go on
             rec = dict(rec, error=(rec.get("error") or "") + f" (table: {exc})")
     info.rows = rows
