@@ -319,3 +319,33 @@ def test_a_named_command_parses_as_with_every_parser():
     argv = ["run", "benchmark", "--set", "resolution.nx=20", "--no-render", "--quiet"]
     assert vars(build_parser(argv).parse_args(argv)) == \
         vars(build_parser(None).parse_args(argv))
+
+
+# ----------------------------------------- what a review found (session 17)
+@pytest.mark.parametrize("study,size", [("convergence", ["--resolutions", "8,10"]),
+                                        ("density-ratio", ["--nx", "8"]),
+                                        ("he1999", ["--nx", "8"]),
+                                        ("bond", ["--nx", "8"])])
+def test_the_studies_refuse_3d_before_anything_runs(tmp_path, study, size):
+    """Their reports read contours and centre lines (a 3-D run's y is the depth): the
+    convergence study used to report a 3-D run's numbers from the depth axis, and the
+    density-ratio study ran every member before its montage refused."""
+    res = rti("study", study, *size, "--set", "case.dim=3", "-o", str(tmp_path / "s"),
+              "--dry-run", cwd=tmp_path)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "the studies are 2-D" in error_lines(res)[0]
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("upper", ["nan", "-1", "1", "inf"])
+def test_analyze_refuses_a_window_that_is_not_a_number_above_1(tmp_path, upper):
+    res = rti("analyze", str(tmp_path), "--upper", upper, cwd=tmp_path)
+    assert res.returncode == 2 and "--upper" in error_lines(res)[0]
+
+
+def test_load_run_names_the_kind_of_a_marked_folder(tmp_path):
+    from rti_taichi.io.runfolder import RunFolderError, write_marker
+    (tmp_path / "sw").mkdir()
+    write_marker(tmp_path / "sw", "sweep")
+    with pytest.raises(RunFolderError, match="is a sweep folder of rti-taichi, not a run"):
+        rti_taichi.load_run(tmp_path / "sw")

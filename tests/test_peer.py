@@ -226,10 +226,12 @@ def test_periodic_contour_meets_itself_and_truncated_field_is_refused():
 
 
 # ================================================================== compare
-def make_folder(path, t, spike, bubble, interfaces):
+def make_folder(path, t, spike, bubble, interfaces, cfg=None, solver=None):
     path.mkdir(parents=True)
     write_marker(path)
-    output.write_text(path / "config.yaml", case().to_yaml())
+    output.write_text(path / "config.yaml", (cfg or case()).to_yaml())
+    if solver is not None:
+        output.write_json(path / "summary.json", {"solver": solver})
     output.write_csv(path / "diagnostics.csv", ["t_star", "y_spike", "y_bubble"],
                      [{"t_star": a, "y_spike": b, "y_bubble": c}
                       for a, b, c in zip(t, spike, bubble)])
@@ -265,6 +267,36 @@ def test_compare_synthetic_folders(tmp_path, capsys):
     # a second compare into the same folder replaces its own files
     assert cli.main(["compare", str(tmp_path / "run"), str(tmp_path / "peer"),
                      "-o", str(out)]) == 0
+
+
+def test_compare_of_a_drop_with_a_grid_solver_compares_the_contours_only(tmp_path, capsys):
+    """For a drop the two solvers' diagnostics tips are different points (the highest
+    light particle is by the lid; the grid solver's highest 0.5 level is the drop's
+    top): the particle-tip maxima are null, a note says why, the contours are compared."""
+    drop = load_config(overrides=["case.kind=droplet"])
+    circle = lambda r: [np.array([[0.5 + r * np.cos(a), 0.5 + r * np.sin(a)]
+                                  for a in np.linspace(0, 2 * np.pi, 65)])]
+    t = np.round(np.arange(0, 0.50001, 0.1), 10)
+    make_folder(tmp_path / "run", t, 0.25 + 0 * t, 0.97 + 0 * t, {0.5: circle(0.25)}, drop)
+    make_folder(tmp_path / "peer", t, 0.25 + 0 * t, 0.75 + 0 * t, {0.5: circle(0.25)}, drop,
+                solver="gerris")
+    out = tmp_path / "cmp"
+    assert cli.main(["compare", str(tmp_path / "run"), str(tmp_path / "peer"),
+                     "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    res = json.loads((out / "compare.json").read_text())
+    assert res["max_d_bubble"] is None and "different points" in res["note"]
+    assert "different points" in printed and "largest |d bubble|" not in printed
+    assert res["snapshots"][0]["d_bubble_contour"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_compare_refuses_a_3d_run(tmp_path, capsys):
+    t = np.round(np.arange(0, 0.50001, 0.1), 10)
+    make_folder(tmp_path / "run", t, 0.9 + 0 * t, 1.1 + 0 * t, {},
+                load_config(overrides=["case.dim=3", "resolution.nx=8"]))
+    make_folder(tmp_path / "peer", t, 0.9 + 0 * t, 1.1 + 0 * t, {})
+    assert cli.main(["compare", str(tmp_path / "run"), str(tmp_path / "peer")]) == 2
+    assert "is a 3-D run; compare reads 2-D runs only" in capsys.readouterr().err
 
 
 def test_area_of_shapes():

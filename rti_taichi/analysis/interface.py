@@ -174,6 +174,9 @@ def load_or_extract(run_dir, t: float, cfg=None) -> list[np.ndarray] | None:
         cfg = load_config(run_dir / "config.yaml")
     from ..io import output
 
+    if cfg.case.dim != 2:   # (y is the depth there; the surface is interface_t<T>.ply)
+        raise output.DataError(f"{run_dir}: a 3-D run; its interface is a surface "
+                               f"({interface_ply_path(run_dir, t).name}), not a contour")
     arrays = output.load_npz(snap, keys=("x", "y", "phase"), what="snapshot")
     return extract_cfg(arrays, cfg)
 

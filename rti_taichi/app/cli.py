@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import math
 import sys
 from pathlib import Path
 
@@ -275,6 +276,9 @@ def _add_analyze(sub):
 def cmd_analyze(args) -> int:
     from ..analysis.growth import analyze, main_print
 
+    if not (math.isfinite(args.upper) and args.upper > 1):
+        raise ConfigError("--upper", f"the window's end in units of a0 must be a finite "
+                                     f"number > 1, got {args.upper}")
     run_dir = Path(args.run_dir)
     if not (run_dir / "diagnostics.csv").is_file() or not (run_dir / "config.yaml").is_file():
         return _fail(f"{run_dir} is not a run folder (no diagnostics.csv / config.yaml)")

@@ -129,6 +129,10 @@ def load_folder(folder, what: str) -> dict:
         raise DataError(f"{folder / 'config.yaml'}: {exc}") from None
     if cfg is None:
         raise DataError(f"{folder}: no config.yaml (is it a run folder?)")
+    if cfg.case.dim != 2:
+        # its interface is a surface (interface_t<T>.ply), not the contours compared here
+        raise DataError(f"{what} {folder} is a 3-D run; compare reads 2-D runs only (a 3-D "
+                        f"run's interface is interface_t<T>.ply)")
     rows = output.read_csv(folder / "diagnostics.csv",
                            required=("t_star", "y_spike", "y_bubble"), min_rows=1)
     data = np.array([[r["t_star"], r["y_spike"], r["y_bubble"]] for r in rows], np.float64)
@@ -226,7 +230,20 @@ def compare(run_dir, peer_dir, columns: int = AREA_COLUMNS) -> dict:
         return float(v[k]), float(tips["t_star"][k])
 
     (ms, ts), (mb, tb) = peak("spike"), peak("bubble")
+    kinds = {a["cfg"].case.kind, b["cfg"].case.kind}
+    note = ""
+    if kinds != {"rti"} and b["solver"] != a["solver"]:
+        # the particle tips (lowest heavy, highest light particle) are the instability's
+        # spike and bubble; for a drop or a layer at rest the highest light particle is
+        # by the lid, where a grid solver's highest point of the 0.5 level is the drop's
+        # top: not the same point, so only the contour tips are compared
+        note = (f"case kind {'/'.join(sorted(kinds))}: the two solvers' diagnostics tips "
+                f"are different points; compare the interface (_if) tips")
+        ms = ts = mb = tb = math.nan
+        for snap in snaps:
+            snap["max_d_spike_upto"] = snap["max_d_bubble_upto"] = math.nan
     return {
+        "note": note,
         "run": str(a["folder"]), "peer": str(b["folder"]),
         "run_solver": a["solver"], "peer_solver": b["solver"],
         "case": a["cfg"].name, "width_m": a["cfg"].case.width,
@@ -259,6 +276,9 @@ def table(result: dict) -> str:
         lines.append(f"{s['t_star']:7.3f} {s['max_d_spike_upto']:15.4f} "
                      f"{s['max_d_bubble_upto']:16.4f} {s['d_spike_contour']:10.4f} "
                      f"{s['d_bubble_contour']:11.4f} {s['area']:9.5f}")
+    if result.get("note"):
+        lines.append(result["note"])
+        return "\n".join(lines)
     lines.append(f"largest |d spike| {result['max_d_spike']:.4f} m at t* "
                  f"{result['max_d_spike_at']:g}; largest |d bubble| "
                  f"{result['max_d_bubble']:.4f} m at t* {result['max_d_bubble_at']:g} "

@@ -220,8 +220,11 @@ def require_run_folder(folder: Path, given, prefix: str = "", hint: str = "") ->
     if not folder.is_dir():
         raise RunFolderError(f"{prefix}{given} not found or not a folder{hint}")
     if read_marker(folder) is None:
-        raise RunFolderError(f"{prefix}{given} is not a run folder of rti-taichi (no "
-                             f"{MARKER}){hint}")
+        other = next((k for k in ("sweep", "compare", "rerender", "figures")
+                      if read_marker(folder, k) is not None), None)
+        what = (f"a {other} folder of rti-taichi, not a run folder" if other else
+                f"not a run folder of rti-taichi (no {MARKER})")
+        raise RunFolderError(f"{prefix}{given} is {what}{hint}")
 
 
 def prepare_folder(run_dir, overwrite: bool, resume: bool):

@@ -108,9 +108,9 @@ def particle_tips(md: MemberData, t: float) -> tuple[float, float]:
         return float(r["y_spike"]), float(r["y_bubble"])
     snap = md.run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
     if snap.is_file():
-        from ...isph.diagnostics import tips
+        from ...isph.diagnostics import tips, vertical
         z = output.load_npz(snap, keys=("y", "phase"), what="snapshot")
-        return tips(z["y"], z["phase"])
+        return tips(vertical(z), z["phase"])
     return math.nan, math.nan
 
 

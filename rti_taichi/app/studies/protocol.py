@@ -250,6 +250,11 @@ def execute(study: Study, args: argparse.Namespace, log=print) -> int:
         raise StudyError(f"--workers must be >= 1, got {args.workers}")
     folder = Path(args.out) if args.out else DEFAULT_ROOT / study.folder
     st = study.plan(args, folder)
+    for name, cfg in st.configs.items():
+        if cfg.case.dim != 2:
+            # their reports read contours and centre lines, and the montage renders 2-D
+            raise StudyError(f"study {study.name}: member {name} is 3-D (case.dim: 3); the "
+                             f"studies are 2-D (a 3-D grid of runs: rti-taichi sweep)")
     peer_plan = None
     if study.peer:
         from .peer import plan as plan_peer
