@@ -189,6 +189,10 @@ def test_fit_growth_says_why():
 
     t = np.arange(0.0, 1.0, 0.1)
     assert "not positive" in fit_growth(t, np.zeros_like(t), 6.28)["why"]
+    # a flat start read as 3e-17 m (the lattice rounded a sub-spacing mode away): no fit
+    # of rounding grown 1e10 times
+    flat = fit_growth(t, 3e-17 * np.cosh(30 * t), 6.28)
+    assert math.isnan(flat["n"]) and "rounding, not a mode" in flat["why"]
     short = fit_growth(t[:FIT_MIN_POINTS - 1], 0.01 * np.cosh(t[:FIT_MIN_POINTS - 1]), 6.28)
     assert math.isnan(short["n"]) and "before the run ends" in short["why"]
     blown = 0.01 * np.cosh(t)

@@ -56,6 +56,10 @@ from ..config import interface_wavevector, load_config
 FIT_MIN_POINTS = 5
 UPPER = 3.0                # default end of the window: a(t) = UPPER * a0
 KA_MAX = 0.5               # ... and never past k a = KA_MAX (beyond, the mode is nonlinear)
+# k a0 below KA_FLAT is no mode but rounding: a lattice that rounds the interface flat
+# (an amplitude below dx/2, or a layer at rest) reads ~1e-17 m, and a fit from it would
+# follow noise grown by 1e10; any mode a run can resolve has k a0 above 1e-6
+KA_FLAT = 1e-9
 AMPLITUDE_COLUMN = "colour_mode_amplitude"
 # the particle sum of the runs written before the colour's column (and still written):
 # read only where AMPLITUDE_COLUMN is absent
@@ -100,6 +104,10 @@ def fit_growth(t: np.ndarray, a: np.ndarray, k: float, upper: float = UPPER,
     if not a0 > 0:
         return _no_fit(f"the first amplitude a0 = {a0:g} m is not positive (no mode to "
                        f"follow)", 0, a0)
+    if k * a0 < KA_FLAT:
+        return _no_fit(f"the first amplitude a0 = {a0:.3g} m is rounding, not a mode (the "
+                       f"lattice starts the interface flat; case.layout: dithered shows "
+                       f"amplitudes below half a spacing)", 0, a0)
     limit = min(upper * a0, KA_MAX / k)
     # the window also stops at the first non-finite value (a run that blew up)
     bad = ~np.isfinite(a) | ~np.isfinite(t)
