@@ -56,7 +56,7 @@ def test_3d_resume_is_bit_identical(tmp_path):
               "--set", "output.every=0.1", "--set", "output.checkpoint_every=0.1")
     assert rti("run", "-o", str(straight), *common, "--set", "time.t_end=0.4").returncode == 0
     assert rti("run", "-o", str(split), *common, "--set", "time.t_end=0.2").returncode == 0
-    res = rti("run", "--resume", str(split), "--set", "time.t_end=0.4")
+    res = rti("run", "--resume", str(split), "--no-render", "--set", "time.t_end=0.4")
     assert res.returncode == 0, res.stderr
     assert (straight / "diagnostics.csv").read_text().splitlines()[1:] == \
         (split / "diagnostics.csv").read_text().splitlines()[1:]
