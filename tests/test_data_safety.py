@@ -749,8 +749,10 @@ def test_resume_reads_a_damaged_summary_as_none(tmp_path, tiny_run, text):
 
 
 def test_resume_renders_as_the_run_did(tmp_path, tiny_run):
-    """A rendered run resumed with --no-render (or the reverse) would leave a video of
-    one session only: refused in one line, nothing written."""
+    """A rendered run resumed with --no-render would leave a video of one session only:
+    refused in one line, nothing written.  A run begun with --no-render resumes without
+    frames, flag or not (it used to start frames at the resume, and a video of the
+    second session alone)."""
     run = copy_run(tiny_run, tmp_path / "run")
     before = fingerprint(run)
     one_line_error(rti("run", "--resume", run, "--no-render", "--set", "time.t_end=0.3"),
@@ -758,7 +760,7 @@ def test_resume_renders_as_the_run_did(tmp_path, tiny_run):
     assert fingerprint(run) == before
     plain = tmp_path / "plain"
     assert rti("run", *TINY, "--no-render", "-o", plain).returncode == 0
-    before = fingerprint(plain)
-    one_line_error(rti("run", "--resume", plain, "--set", "time.t_end=0.3"), 2,
-                   "with --no-render")
-    assert fingerprint(plain) == before
+    res = rti("run", "--resume", plain, "--set", "time.t_end=0.3")
+    assert res.returncode == 0, res.stderr
+    assert "resumes without them" in res.stdout
+    assert not (plain / "frames").exists() and not (plain / "video.mp4").exists()

@@ -270,16 +270,21 @@ class Run:
     def _check_render_matches(self, state: dict) -> None:
         """On --resume: frames on (or off) as in the sessions before, or the video would
         hold only some of the run (frames of one session, encoded over the other's
-        video).  The first frame is written before the first checkpoint (one writer,
-        in order), so a run that rendered has frame 0 on disk."""
+        video).  A run that did not render resumes without frames whatever the flag (it
+        says so); one that rendered refuses --no-render.  The first frame is written
+        before the first checkpoint (one writer, in order), so a run that rendered has
+        frame 0 on disk."""
         rendered = state["frame_index"] > 0 and (self.run_dir / "frames" /
                                                  "frame_00000.png").exists()
-        if rendered != self.render_enabled:
-            how = ("rendered frames: resume it without --no-render (and with output.video "
-                   "true)" if rendered else
-                   "did not render frames: resume it with --no-render")
-            raise RunFolderError(f"--resume: {self.run_dir} {how}, so that its video "
-                                 f"holds the whole run")
+        if rendered == self.render_enabled:
+            return
+        if not rendered:
+            self.render_enabled = False
+            self.log(f"{self.run_dir} began without frames (--no-render or output.video "
+                     f"false): it resumes without them")
+            return
+        raise RunFolderError(f"--resume: {self.run_dir} rendered frames: resume it without "
+                             f"--no-render, so that its video holds the whole run")
 
     def _finished(self, state: dict) -> bool:
         """On --resume: is the run already over (t_end reached, or stopped at the wall at
