@@ -157,8 +157,10 @@ def test_a_merged_anchor_used_again_is_not_a_duplicate():
 
 @pytest.mark.parametrize("text,key,line", [
     ("case:\n  reynolds: 100\ncase:\n  bond: 5\n", "case", 3),
-    ("base: &b {x: 1}\nc: {<<: *b, x: 2, x: 3}\n", "x", 2),
-    ("case:\n  <<: {reynolds: 1}\n  <<: {bond: 2}\n", "<<", 3),
+    ("base: &b {x: 1}\nc: {<<: *b, x: 2, x: 3}\n", "c.x", 2),
+    ("case:\n  <<: {reynolds: 1}\n  <<: {bond: 2}\n", "case.<<", 3),
+    ("case:\n  bond: 3\n  bond: 4\n", "case.bond", 3),           # named by its path
+    ("case:\n  interface: {mean: 1, mean: 2}\n", "case.interface.mean", 2),
 ])
 def test_an_explicit_duplicate_is_still_refused(tmp_path, text, key, line):
     (tmp_path / "dup.yaml").write_text(text)

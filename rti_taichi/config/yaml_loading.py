@@ -47,6 +47,7 @@ class _UniqueKeyLoader(yaml.SafeLoader):
     def __init__(self, stream):
         super().__init__(stream)
         self._flat: set[int] = set()   # ids of the mappings already checked and flattened
+        self.paths: dict[int, str] = {}  # id of a mapping -> its dotted path ("case.")
 
     def flatten_mapping(self, node):
         # PyYAML 6.0.3's own flatten_mapping drops merged keys by the id() of their text,
@@ -91,7 +92,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
             except TypeError:   # an unhashable key: SafeLoader's own error follows
                 continue
             if key in seen:
-                raise _DuplicateKey(str(key), key_node.start_mark.line + 1)
+                raise _DuplicateKey(self.paths.get(id(node), "") + str(key),
+                                    key_node.start_mark.line + 1)
             seen.add(key)
 
 
@@ -131,6 +133,29 @@ def _expanded_size(root, limit: int) -> int:
     return size[id(root)]
 
 
+def _mapping_paths(root) -> dict[int, str]:
+    """id of each mapping node -> the dotted path of the key it is the value of ("" for
+    the top level, "case." for the case section), where it is first reached: so that a
+    key given twice is named as the user knows it (case.bond, not bond).  Called after
+    _expanded_size, so the graph has no cycle."""
+    paths: dict[int, str] = {}
+    stack = [(root, "")]
+    while stack:
+        node, prefix = stack.pop()
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend((c, prefix) for c in node.value)
+            continue
+        if not isinstance(node, yaml.MappingNode) or id(node) in paths:
+            continue
+        paths[id(node)] = prefix
+        for key_node, value_node in node.value:
+            merged = key_node.tag == _MERGE_TAG
+            name = "" if merged or not isinstance(key_node, yaml.ScalarNode) \
+                else f"{key_node.value}."
+            stack.append((value_node, prefix + name))
+    return paths
+
+
 def _load_yaml(text: str, source: str) -> Any:
     """The one YAML parser of this program (case files, sweep files, ``--set`` values):
     safe tags only, the node graph composed and its expanded size checked before any
@@ -146,6 +171,7 @@ def _load_yaml(text: str, source: str) -> Any:
             raise ConfigError("", f"{source}: more than {_MAX_YAML_NODES} YAML nodes once "
                                   f"its aliases are expanded (a case file has ~75); "
                                   f"refusing it")
+        loader.paths = _mapping_paths(node)
         return loader.construct_document(node)
     except _DuplicateKey as exc:
         raise ConfigError(exc.key, f"given twice in {source} (line {exc.line}); the first "
