@@ -239,3 +239,9 @@ def test_a_folder_of_the_wrong_type_is_named_in_the_error():
     for call in (lambda: rti_taichi.run("demo", 5), lambda: rti_taichi.load_run(5)):
         with pytest.raises(TypeError, match="folder \\(str or os.PathLike\\), got int 5"):
             call()
+
+
+def test_a_callback_that_is_not_callable_is_refused_before_any_folder(tmp_path):
+    with pytest.raises(TypeError, match="on_frame must be callable"):
+        rti_taichi.run("demo", tmp_path / "r", on_frame=5)
+    assert not (tmp_path / "r").exists()

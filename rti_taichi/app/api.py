@@ -180,11 +180,15 @@ def run(case_or_config: str | os.PathLike | Mapping | Config | None = None,
         warnings.warn(f"rti-taichi: {w}", stacklevel=2)
     if quiet:
         cfg.output.progress = False
+    if on_frame is not None and not callable(on_frame):   # before any folder exists
+        raise TypeError(f"run: on_frame must be callable (t_star, frame, row), got "
+                        f"{type(on_frame).__name__} {on_frame!r:.60}")
     run_dir = _folder(folder, "run: folder") if folder is not None else default_run_dir(cfg)
     try:
         lock = prepare_folder(run_dir, overwrite, False)
     except RunFolderError as exc:  # the same refusal, in this API's words
-        raise RunFolderError(str(exc).replace("--overwrite", "overwrite=True")) from None
+        raise RunFolderError(str(exc).replace("--overwrite", "overwrite=True").replace(
+            "--resume", "rti-taichi run --resume FOLDER")) from None
     run_dir = resolve(run_dir)
     observers = [_FrameObserver(on_frame)] if on_frame is not None else []
     with lock:  # the folder is this run's until it ends

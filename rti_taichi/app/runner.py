@@ -503,9 +503,14 @@ class Run:
                 self._write_diagnostics(inline=True)
             except Exception:
                 pass
-            self._summary(sim, "failed", f"{type(exc).__name__}: {exc} at step "
-                                         f"{sim.step_count}{out_error}",
-                          time.perf_counter() - t_loop0)
+            failed = self._summary(sim, "failed", f"{type(exc).__name__}: {exc} at step "
+                                                  f"{sim.step_count}{out_error}",
+                                   time.perf_counter() - t_loop0)
+            for obs in self.observers:   # (the live page shows how the run ended)
+                try:
+                    obs.finished("failed", failed)
+                except Exception:
+                    pass   # the run's own error is the one to raise
             raise
         finally:
             # the last state whatever the redraw throttle skipped (100 % when completed),

@@ -5,7 +5,7 @@ from __future__ import annotations
 from .bounds import (_BYTES_PER_PARTICLE, _MAX_PARTICLES, SUPPORT_OVER_H, _check_bounds,
                      _check_resources, lattice_points_within, resource_estimate)
 from .errors import ConfigError, _shown
-from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get, box_lengths
+from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get, box_lengths, resolve_layout
 
 
 def _choice(key: str, value, options=None) -> None:
@@ -107,6 +107,18 @@ def _check_geometry(cfg: Config, n_particles: int, bytes_per_particle: int) -> l
                               "case.interface.mean",
                               f"the interface spans {up} in [{lo:g}, {hi:g}], outside the box "
                               f"(0, {c.height:g})")
+    if c.kind == "rti" and resolve_layout(c.kind, c.layout, c.dim) == "lattice":
+        # the lattice colours whole particles: the ripple shows only if it reaches the
+        # centre of a particle row (rows at (j + 1/2) dx)
+        dx = c.width / cfg.resolution.nx
+        frac = (c.interface.mean / dx - 0.5) % 1.0
+        gap = min(frac, 1.0 - frac) * dx
+        if abs(c.interface.amplitude) < gap:
+            warnings.append(f"case.interface.amplitude {c.interface.amplitude:g} m does not "
+                            f"reach the nearest particle row ({gap:.3g} m away at nx = "
+                            f"{cfg.resolution.nx}): the lattice starts the interface flat "
+                            f"and there is no mode to follow; set case.layout: dithered "
+                            f"or a finer resolution")
     if c.kind == "droplet":
         r = c.drop_radius * c.width
         dx = c.width / cfg.resolution.nx

@@ -7,7 +7,7 @@
 # its lowest point (the spike seed) in the middle of the box, so the mushroom forms at
 # the centre; the run stops by itself when the spike tip is 2 dx above the bottom wall
 # (around t* = 4; t_end is a backstop).  `rti-taichi demo` runs this configuration (it is
-# embedded as rti_taichi.demo.DEMO_CONFIG; a test keeps the two equal) and adds a GIF and
+# embedded as rti_taichi.app.demo.DEMO_CONFIG; a test keeps the two equal) and adds a GIF and
 # a still.
 name: demo
 case:
