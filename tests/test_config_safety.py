@@ -552,3 +552,19 @@ def test_the_rings_hint_in_3d_lists_the_kinds_layouts():
     with pytest.raises(ConfigError) as err:
         load_config(overrides=["case.dim=3", "case.kind=droplet", "case.layout=rings"])
     assert "auto, lattice, shells" in one_line(err.value)
+
+
+def test_a_ripple_that_reaches_no_particle_row_is_warned_of():
+    """On the lattice a particle is heavy or light as a whole: a ripple that does not reach
+    the centre of a row (dx/2 from the mean at mid-height) starts flat -- the notebook at
+    16 across read a0 = 1e-16 m and fitted nothing, silently."""
+    from rti_taichi.config import packaged, validate
+
+    def warned(*over):
+        cfg = load_config(packaged.path("demo"), list(over))
+        return [w for w in validate(cfg) if "does not reach the nearest particle row" in w]
+
+    assert warned("resolution.nx=16", "case.interface.amplitude=0.02")
+    assert not warned("resolution.nx=40", "case.interface.amplitude=0.02")   # 0.0125 m
+    assert not warned("resolution.nx=16", "case.interface.amplitude=0.02",
+                      "case.layout=dithered")
