@@ -7,6 +7,7 @@ differences and area are those of two synthetic folders.  With gerris2D installe
 short real run (the benchmark at level 5 to t* = 0.3) and a Ctrl-C in the middle of one.
 """
 import json
+import math
 import os
 import re
 import shutil
@@ -24,7 +25,7 @@ from rti_taichi.analysis.interface import read_interface_csv, write_interface_cs
 from rti_taichi.app import cli, compare, peer
 from rti_taichi.config import load_config
 from rti_taichi.io import output
-from rti_taichi.io.runfolder import write_marker
+from rti_taichi.io.runfolder import read_marker, write_marker
 
 HAVE_GERRIS = shutil.which("gerris2D") is not None
 needs_gerris = pytest.mark.skipif(not HAVE_GERRIS, reason="gerris2D not installed "
@@ -381,3 +382,167 @@ def test_ctrl_c_stops_gerris_and_leaves_the_folder_consistent(tmp_path):
     assert cli.main(["peer", "gerris", "benchmark", "--level", "3", "--quiet", "--overwrite",
                      "--set", "time.t_end=0.05", "-o", str(out)]) == 0
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
+# ============================================ what a reviewer tried (each failed before)
+# A periodic box two Gerris boxes wide, a Gerris that exits 0 without output, a case name
+# that reads as an option, --overwrite across an SPH run and a peer folder, and compare
+# given a file for -o, a row at t* = inf, a peer cut short, an empty interface.
+TINY = ["--set", "resolution.nx=16", "--set", "time.t_end=0.2", "--set", "output.every=0.1",
+        "--set", "output.snapshot_times=[0.2]"]
+
+
+def fake_gerris(tmp_path):
+    """An executable that records its arguments in its working folder (the peer folder)
+    and exits 0; asked for its version (-V, from wherever the tests run), it says none."""
+    exe = tmp_path / "fake-gerris2D"
+    exe.write_text("#!/bin/sh\n[ \"$1\" = -V ] && exit 0\n"
+                   "printf '%s\\n' \"$@\" > argv.txt\n")
+    exe.chmod(0o755)
+    return str(exe)
+
+
+@needs_gerris
+def test_periodic_box_two_gerris_boxes_wide(tmp_path):
+    """Gerris places the second box of a periodic row a period to the left; the reader
+    wraps x into the row (before: 'cell centres ... not on the quadtree', or 0 rows)."""
+    out = tmp_path / "wide"
+    code = cli.main(["peer", "gerris", "benchmark", *TINY, "--set", "case.width=2",
+                     "--set", "case.height=1", "--set", "case.interface.mean=0.5",
+                     "--set", "case.interface.amplitude=0.05", "--set", "case.sides=periodic",
+                     "--level", "3", "--quiet", "-o", str(out)])
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "completed" and s["boxes"] == [2, 1]
+    rows = output.read_csv(out / "diagnostics.csv", required=("t_star", "y_spike"))
+    assert [r["t_star"] for r in rows] == pytest.approx([0.0, 0.1, 0.2])
+    # the initial interface 0.5 - 0.05 cos(2 pi x / 2) (m): the spike near 0.45
+    assert rows[0]["y_spike"] == pytest.approx(0.45, abs=0.5 / 8)
+    pts = np.concatenate(read_interface_csv(out / "interface_t0.2.csv"))
+    assert pts[:, 0].min() == 0.0 and pts[:, 0].max() == 2.0
+
+
+def test_gerris_exiting_0_without_output_is_a_failure(tmp_path, capsys):
+    out = tmp_path / "g"
+    code = cli.main(["peer", "gerris", "benchmark", *TINY, "--level", "3", "--quiet",
+                     "-o", str(out), "--executable", fake_gerris(tmp_path)])
+    s = json.loads((out / "summary.json").read_text())
+    assert code == 1 and s["status"] == "failed"
+    assert "exited with 0 but no output of it could be read" in s["reason"]
+    assert "gerris failed" in capsys.readouterr().err
+
+
+def test_a_case_name_that_reads_as_an_option(tmp_path):
+    out = tmp_path / "g"
+    cli.main(["peer", "gerris", "benchmark", *TINY, "--set", "name=-V", "--level", "3",
+              "--quiet", "-o", str(out), "--executable", fake_gerris(tmp_path)])
+    assert (out / "argv.txt").read_text().split() == ["./-V_L3.gfs"]
+
+
+def test_executable_that_is_not_one(tmp_path, capsys):
+    plain = tmp_path / "gerris.txt"
+    plain.write_text("not a program\n")
+    assert cli.main(["peer", "gerris", "benchmark", "-o", str(tmp_path / "g"),
+                     "--executable", str(plain)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not an executable file" in err[0]
+    assert not (tmp_path / "g").exists()
+
+
+def test_overwrite_never_crosses_an_sph_run_and_a_peer_folder(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert cli.main(["run", "benchmark", *TINY, "--set", "output.progress=false",
+                     "--no-render", "-o", str(run)]) == 0
+    before = sorted(p.name for p in run.rglob("*"))
+    code = cli.main(["peer", "gerris", str(run), "--level", "3", "--quiet", "-o", str(run),
+                     "--overwrite", "--executable", fake_gerris(tmp_path)])
+    assert code == 2
+    assert "is a run folder of rti-taichi, not a grid solver's (peer) folder" in \
+        capsys.readouterr().err
+    assert sorted(p.name for p in run.rglob("*")) == before     # nothing deleted
+    peer = tmp_path / "peer"
+    cli.main(["peer", "gerris", "benchmark", *TINY, "--level", "3", "--quiet", "-o",
+              str(peer), "--executable", fake_gerris(tmp_path)])
+    assert read_marker(peer, "peer") is not None
+    capsys.readouterr()
+    assert cli.main(["run", "benchmark", *TINY, "--no-render", "-o", str(peer),
+                     "--overwrite"]) == 2
+    assert "is a grid solver's (peer) folder of rti-taichi, not a run folder" in \
+        capsys.readouterr().err
+    # a peer folder again is replaced, as before (argv.txt, the fake's, is not ours)
+    (peer / "argv.txt").unlink()
+    assert cli.main(["peer", "gerris", "benchmark", *TINY, "--level", "3", "--quiet", "-o",
+                     str(peer), "--overwrite", "--executable", fake_gerris(tmp_path)]) == 1
+
+
+def test_an_earlier_release_peer_folder_may_still_be_replaced(tmp_path):
+    """Marked as a run folder, with Gerris' summary.json: --overwrite replaces it."""
+    old = tmp_path / "old"
+    old.mkdir()
+    write_marker(old)                                    # kind "run", as before
+    output.write_json(old / "summary.json", {"solver": "gerris", "status": "completed"})
+    assert cli.main(["peer", "gerris", "benchmark", *TINY, "--level", "3", "--quiet", "-o",
+                     str(old), "--overwrite", "--executable", fake_gerris(tmp_path)]) == 1
+    assert read_marker(old, "peer") is not None and (old / "argv.txt").exists()
+
+
+def flat(y):
+    return [np.array([[0.0, y], [1.0, y]])]
+
+
+def pair(tmp_path, peer_rows=None, peer_interfaces=None, status="completed"):
+    t = np.round(np.arange(0, 1.0001, 0.1), 10)
+    make_folder(tmp_path / "run", t, 1 - 0.1 * t, 1 + 0.1 * t, {1.0: flat(1.0)})
+    output.write_json(tmp_path / "run" / "summary.json",
+                      {"solver": "rti-taichi", "status": "completed"})
+    make_folder(tmp_path / "peer", t, 1 - 0.1 * t, 1 + 0.1 * t,
+                peer_interfaces if peer_interfaces is not None else {1.0: flat(1.1)})
+    if status is not None:
+        output.write_json(tmp_path / "peer" / "summary.json",
+                          {"solver": "gerris", "status": status})
+    if peer_rows is not None:
+        output.write_csv(tmp_path / "peer" / "diagnostics.csv",
+                         ["t_star", "y_spike", "y_bubble"], peer_rows)
+    return str(tmp_path / "run"), str(tmp_path / "peer")
+
+
+def test_compare_output_onto_a_file_or_a_broken_link(tmp_path, capsys):
+    run, peer = pair(tmp_path)
+    plain = tmp_path / "afile"
+    plain.write_text("x\n")
+    link = tmp_path / "dangling"
+    os.symlink(tmp_path / "nowhere", link)
+    for target, words in ((plain, "exists and is not a folder"),
+                          (link, "exists and is a broken symlink")):
+        assert cli.main(["compare", run, peer, "-o", str(target)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+    assert plain.read_text() == "x\n" and not (tmp_path / "nowhere").exists()
+
+
+@pytest.mark.parametrize("bad", ["inf", "nan", "-inf"])
+def test_compare_refuses_a_row_without_a_finite_time(tmp_path, bad):
+    rows = [{"t_star": 0.0, "y_spike": 0.87, "y_bubble": 1.13},
+            {"t_star": bad, "y_spike": 0.8, "y_bubble": 1.1}]
+    run, peer = pair(tmp_path, peer_rows=rows)
+    with pytest.raises(output.DataError, match=f"line 3 has t_star {float(bad)!r}"):
+        compare.compare(run, peer)
+
+
+@pytest.mark.parametrize("status, words", [
+    ("interrupted", "its summary.json says 'interrupted', not 'completed'"),
+    (None, "no summary.json")])
+def test_compare_says_when_a_side_is_cut_short(tmp_path, capsys, status, words):
+    run, peer = pair(tmp_path, status=status)
+    assert cli.main(["compare", run, peer, "-o", str(tmp_path / "cmp")]) == 0
+    err = capsys.readouterr().err
+    assert words in err and "it ends at t* = 1" in err
+    assert json.loads((tmp_path / "cmp" / "compare.json").read_text())["warnings"]
+
+
+def test_compare_of_an_empty_interface_has_no_area(tmp_path):
+    run, peer = pair(tmp_path, peer_interfaces={1.0: []})
+    snap = compare.compare(run, peer)["snapshots"][0]
+    assert math.isnan(snap["area"]) and math.isnan(snap["d_spike_contour"])
+    full = compare.compare(*pair(tmp_path / "b"))["snapshots"][0]
+    assert full["area"] == pytest.approx(0.1, abs=1e-12)         # the control

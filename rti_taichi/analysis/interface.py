@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.names import time_label
+
 _BLOCK_NODES = 20000        # grid nodes per cKDTree block (about 30 pairs each)
 
 
@@ -119,7 +121,7 @@ def extract_cfg(arrays: dict, cfg) -> list[np.ndarray]:
 
 # ---------------------------------------------------------------------------- files
 def interface_path(run_dir, t: float) -> Path:
-    return Path(run_dir) / f"interface_t{t:g}.csv"
+    return Path(run_dir) / f"interface_t{time_label(t)}.csv"
 
 
 def to_csv_text(lines: list[np.ndarray]) -> str:
@@ -166,7 +168,7 @@ def load_or_extract(run_dir, t: float, cfg=None) -> list[np.ndarray] | None:
     path = interface_path(run_dir, t)
     if path.is_file():
         return read_interface_csv(path)
-    snap = run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
+    snap = run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz"
     if not snap.is_file():
         return None
     if cfg is None:
@@ -273,7 +275,7 @@ def surface_area(vertices, faces) -> float:
 
 
 def interface_ply_path(run_dir, t: float) -> Path:
-    return Path(run_dir) / f"interface_t{t:g}.ply"
+    return Path(run_dir) / f"interface_t{time_label(t)}.ply"
 
 
 def write_interface_ply(path, x, y, z, phase, box, dx: float, h: float,

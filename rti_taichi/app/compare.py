@@ -37,6 +37,7 @@ of the snapshot times) and ``compare.json`` (strict JSON: every series and numbe
 from __future__ import annotations
 
 import math
+import os
 import re
 import sys
 from pathlib import Path
@@ -136,6 +137,11 @@ def load_folder(folder, what: str) -> dict:
     rows = output.read_csv(folder / "diagnostics.csv",
                            required=("t_star", "y_spike", "y_bubble"), min_rows=1)
     data = np.array([[r["t_star"], r["y_spike"], r["y_bubble"]] for r in rows], np.float64)
+    bad = np.flatnonzero(~np.isfinite(data[:, 0]))
+    if bad.size:
+        # a row at t* = inf would stretch the interpolation over every other row
+        raise DataError(f"{folder / 'diagnostics.csv'}: line {int(bad[0]) + 2} has t_star "
+                        f"{float(data[bad[0], 0])!r}; every row needs a finite time")
     data = data[np.argsort(data[:, 0], kind="stable")]
     times = set(_times(folder, _INTERFACE)) | set(_times(folder, _SNAPSHOT, "snapshots"))
     summary = {}
@@ -145,10 +151,11 @@ def load_folder(folder, what: str) -> dict:
             summary = json.loads(output.read_text(folder / "summary.json", "summary"))
         except ValueError:
             summary = {}
+    if not isinstance(summary, dict):
+        summary = {}
     return {"folder": folder, "cfg": cfg, "t": data[:, 0], "spike": data[:, 1],
             "bubble": data[:, 2], "times": sorted(times),
-            "solver": summary.get("solver", "rti-taichi") if isinstance(summary, dict)
-            else "rti-taichi"}
+            "solver": summary.get("solver", "rti-taichi"), "status": summary.get("status")}
 
 
 def interface_of(side: dict, t: float):
@@ -196,11 +203,21 @@ def _upto(tips: dict, key: str, t: float) -> float:
     return float(vals[-1]) if vals.size else math.nan
 
 
+def _status_words(status) -> str:
+    if status is None:
+        return "no summary.json (killed, or still running?)"
+    return f"its summary.json says {status!r}, not 'completed'"
+
+
 def compare(run_dir, peer_dir, columns: int = AREA_COLUMNS) -> dict:
     """Every number of the comparison (see the module docstring); units m and m^2."""
     from ..analysis.interface import tips as contour_tips
 
     a, b = load_folder(run_dir, "run folder"), load_folder(peer_dir, "peer folder")
+    # a run or a peer stopped early (or killed: no summary.json) still compares over the
+    # time both cover, but the reader must know that one side is cut short
+    warnings = [f"{side['folder']}: {_status_words(side['status'])}; it ends at t* = "
+                f"{side['t'][-1]:g}" for side in (a, b) if side["status"] != "completed"]
     tips = tip_differences(a, b)
     if not len(tips["t_star"]):
         raise DataError(f"{run_dir} (t* {a['t'][0]:g}..{a['t'][-1]:g}) and {peer_dir} "
@@ -212,7 +229,8 @@ def compare(run_dir, peer_dir, columns: int = AREA_COLUMNS) -> dict:
         lb = interface_of(b, min(b["times"], key=lambda u: abs(u - t)))
         if la is None or lb is None:
             continue
-        area = area_between(la, lb, a["cfg"].case.width, columns)
+        # an interface file with no line (a header only) has no area to measure against
+        area = area_between(la, lb, a["cfg"].case.width, columns) if la and lb else math.nan
         (sa, ba), (sb, bb) = contour_tips(la), contour_tips(lb)
         snaps.append({"t_star": t, "area": area,
                       "run_spike_contour": sa, "peer_spike_contour": sb,
@@ -243,7 +261,7 @@ def compare(run_dir, peer_dir, columns: int = AREA_COLUMNS) -> dict:
         for snap in snaps:
             snap["max_d_spike_upto"] = snap["max_d_bubble_upto"] = math.nan
     return {
-        "note": note,
+        "note": note, "warnings": warnings,
         "run": str(a["folder"]), "peer": str(b["folder"]),
         "run_solver": a["solver"], "peer_solver": b["solver"],
         "case": a["cfg"].name, "width_m": a["cfg"].case.width,
@@ -354,7 +372,13 @@ def cmd_compare(args) -> int:
     a, b = result["_sides"]
     folder = Path(args.output) if args.output else \
         Path("renders") / "compare" / f"{a['folder'].name}_vs_{b['folder'].name}"
-    refuse_dangerous(folder.expanduser().absolute(), "output folder")
+    folder = folder.expanduser()
+    refuse_dangerous(folder.absolute(), "output folder")
+    if os.path.lexists(folder) and not folder.is_dir():
+        what = "a broken symlink" if not folder.exists() else "not a folder"
+        raise DataError(f"output folder {folder} exists and is {what}; choose another -o")
+    for note in result["warnings"]:
+        print(f"rti-taichi: warning: {note}", file=sys.stderr)
     if result["case_differences"]:
         print(f"rti-taichi: warning: the two folders' cases differ in "
               f"{', '.join('case.' + k for k in result['case_differences'][:6])}",

@@ -40,6 +40,7 @@ import numpy as np
 
 from ..io import checkpoint, output
 from ..config import Config
+from ..config.names import time_label
 from ..isph.diagnostics import COLUMNS, laplace, row
 from ..io.runfolder import RunFolderError
 from ..linalg.blas import one_blas_thread
@@ -415,6 +416,7 @@ class Run:
         events = schedule.build(cfg)
         k = schedule.first_after(events, sim.t_star)
         unit = sim.d.time_unit
+        self._warn_crowded(events, sim)
         progress = Progress(t_end, cfg.output.progress)
         status, reason, code = "completed", "", EXIT_OK
         self.ppe_unconverged = 0
@@ -531,8 +533,28 @@ class Run:
             obs.finished(status, summary)
         return code
 
+    def _warn_crowded(self, events, sim) -> None:
+        """A warning for output times so close that the step between them is shorter
+        than the density term's floor (isph/timestep.py RELAX_STEP_FLOOR): that step's
+        pressure carries the divergence the previous step left, over a step that short."""
+        from ..isph.timestep import RELAX_STEP_FLOOR, natural_step
+
+        d = sim.d
+        dt, _ = natural_step(d, self.cfg.solver, 0.0, d.gravity)   # at rest: the longest
+        close = schedule.crowded(events, RELAX_STEP_FLOOR * dt / d.time_unit)
+        if close:
+            a, b = close[0]
+            more = f" (and {len(close) - 1} more pairs)" if len(close) > 1 else ""
+            step = dt / d.time_unit
+            self.log(f"warning: output times t* = {a:.9g} and {b:.9g} are {b - a:.3g} t* "
+                     f"apart{more}, under {RELAX_STEP_FLOOR:g} of the first time step ({step:.3g} t*): the "
+                     f"step between them is that short, and the pressure it writes "
+                     f"carries the divergence the step before left, divided by that step "
+                     f"(up to {step / max(b - a, 1e-300):.3g} times a full step's part); "
+                     f"merge the times or move them apart")
+
     def _write_snapshot(self, t: float, t_star: float, arrays: dict):
-        output.save_npz(self.run_dir / "snapshots" / f"snapshot_t{t:g}.npz",
+        output.save_npz(self.run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz",
                         t_star=t_star, **arrays)
         if self.cfg.output.vtk:
             from ..io.vtk import write_snapshot_vtp
@@ -549,7 +571,7 @@ class Run:
             else:
                 interface.write_for_snapshot(self.run_dir, t, arrays, self.cfg)
         except Exception as exc:
-            self.log(f"warning: interface_t{t:g}.{suffix} not written "
+            self.log(f"warning: interface_t{time_label(t)}.{suffix} not written "
                      f"({type(exc).__name__}: {exc})")
 
 

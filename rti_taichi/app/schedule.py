@@ -57,6 +57,13 @@ def build(cfg) -> list[Event]:
     return [Event(**e) for e in events]
 
 
+def crowded(events: list[Event], gap: float) -> list[tuple[float, float]]:
+    """Consecutive event times (t*) less than ``gap`` t* apart (the run takes a step
+    that short between them)."""
+    times = [e.t_star for e in events]
+    return [(a, b) for a, b in zip(times, times[1:]) if b - a < gap]
+
+
 def first_after(events: list[Event], t_star: float) -> int:
     """The index of the first event not yet reached at ``t_star`` (len(events) if none:
     the run is over)."""

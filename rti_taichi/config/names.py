@@ -33,3 +33,11 @@ def plain_name(text: str) -> str:
     ``case``.  A valid name is returned unchanged."""
     name = "-".join(p for p in _NOT_NAME.split(str(text)) if p)[:_NAME_MAX]
     return name if name not in ("", ".", "..") else _NAME_FALLBACK
+
+
+def time_label(t_star: float) -> str:
+    """The t* in an output's file name (snapshot_t<label>.npz / .vtp, interface_t<label>
+    .csv / .ply): ``:g``, six significant digits, so ``1`` and ``0.05`` read as typed.
+    Two snapshot times with one label would share a file: the configuration refuses
+    them (config/validation.py)."""
+    return f"{t_star:g}"

@@ -5,6 +5,7 @@ from __future__ import annotations
 from .bounds import (_BYTES_PER_PARTICLE, _MAX_PARTICLES, SUPPORT_OVER_H, _check_bounds,
                      _check_resources, lattice_points_within, resource_estimate)
 from .errors import ConfigError, _shown
+from .names import time_label
 from .schema import CHOICES, LAYOUTS_OF_KIND, Config, _get, box_lengths, resolve_layout
 
 
@@ -143,6 +144,14 @@ def _check_geometry(cfg: Config, n_particles: int, bytes_per_particle: int) -> l
         if t < 0 or t > cfg.time.t_end + 1e-12:
             raise ConfigError("output.snapshot_times",
                               f"{t!r} is outside [0, t_end = {cfg.time.t_end!r}]")
+    named: dict[str, float] = {}
+    for t in cfg.snapshot_times():
+        other = named.setdefault(time_label(t), t)
+        if other != t:
+            raise ConfigError("output.snapshot_times",
+                              f"{other!r} and {t!r} would share the file snapshot_t"
+                              f"{time_label(t)}.npz (six significant digits): give one of "
+                              f"them, or times that differ in those digits")
     return warnings
 
 

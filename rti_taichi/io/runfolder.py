@@ -73,7 +73,7 @@ def refuse_dangerous(folder: Path, what: str = "output folder") -> None:
 
 def read_marker(folder: Path, kind: str = "run") -> dict | None:
     """The marker's content if ``folder`` is marked as this program's folder of ``kind``
-    (run | sweep)."""
+    (run | peer | sweep | compare | rerender | figures)."""
     path = Path(folder) / MARKER
     try:
         if not stat.S_ISREG(os.lstat(path).st_mode):
@@ -209,6 +209,11 @@ def lock_folder(run_dir: Path):
     return f
 
 
+_KIND_NAMES = {"run": "a run folder", "peer": "a grid solver's (peer) folder",
+               "sweep": "a sweep folder", "compare": "a compare folder",
+               "rerender": "a rerender folder", "figures": "a figures folder"}
+
+
 def _listed(names: list[str]) -> str:
     more = f" and {len(names) - MAX_LISTED} more" if len(names) > MAX_LISTED else ""
     return ", ".join(names[:MAX_LISTED]) + more
@@ -220,17 +225,18 @@ def require_run_folder(folder: Path, given, prefix: str = "", hint: str = "") ->
     if not folder.is_dir():
         raise RunFolderError(f"{prefix}{given} not found or not a folder{hint}")
     if read_marker(folder) is None:
-        other = next((k for k in ("sweep", "compare", "rerender", "figures")
+        other = next((k for k in ("peer", "sweep", "compare", "rerender", "figures")
                       if read_marker(folder, k) is not None), None)
         what = (f"a {other} folder of rti-taichi, not a run folder" if other else
                 f"not a run folder of rti-taichi (no {MARKER})")
         raise RunFolderError(f"{prefix}{given} is {what}{hint}")
 
 
-def prepare_folder(run_dir, overwrite: bool, resume: bool):
+def prepare_folder(run_dir, overwrite: bool, resume: bool, kind: str = "run"):
     """Check and prepare the run folder; returns its lock (:func:`lock_folder`), which
     the caller keeps until the run ends.  Nothing is created or deleted before every
-    check has passed."""
+    check has passed.  ``kind`` is the marker's: "peer" for a grid solver's run, which
+    ``--overwrite`` of an SPH run may not replace, nor the other way round."""
     given = expand(run_dir)
     if overwrite and given.is_symlink():
         raise RunFolderError(f"--overwrite: {given} is a symlink (to "
@@ -257,7 +263,14 @@ def prepare_folder(run_dir, overwrite: bool, resume: bool):
         if not overwrite:
             raise RunFolderError(f"output folder {given} exists; pass --overwrite to "
                                  f"replace it or --resume to continue it")
-        if read_marker(folder) is None:
+        if read_marker(folder, kind) is None:
+            other = next((k for k in ("run", "peer", "sweep", "compare", "rerender",
+                                      "figures") if k != kind
+                          and read_marker(folder, k) is not None), None)
+            if other is not None:
+                raise RunFolderError(f"--overwrite: {given} is {_KIND_NAMES[other]} of "
+                                     f"rti-taichi, not {_KIND_NAMES[kind]}; refusing to "
+                                     f"delete anything in it: choose another folder")
             raise RunFolderError(f"--overwrite: {given} was not created by rti-taichi (no "
                                  f"{MARKER}); refusing to delete anything in it")
         lock = lock_folder(folder)  # before looking: a run in it may be writing
@@ -270,13 +283,13 @@ def prepare_folder(run_dir, overwrite: bool, resume: bool):
                     f"that changed since ({_listed(foreign)}); nothing was deleted: move "
                     f"them out or choose another folder")
             clear_own(folder)
-            write_marker(folder)
+            write_marker(folder, kind)
         except BaseException:
             lock.close()
             raise
         return lock
     folder.mkdir(parents=True, exist_ok=True)
-    write_marker(folder)  # first, so that everything after it is recorded
+    write_marker(folder, kind)  # first, so that everything after it is recorded
     return lock_folder(folder)
 
 

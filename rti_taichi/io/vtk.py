@@ -27,6 +27,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from ..config.names import time_label
 from . import output
 
 _VTK_TYPES = {np.dtype("<f8"): "Float64", np.dtype("<f4"): "Float32",
@@ -35,8 +36,8 @@ _SNAP_RE = re.compile(r"^snapshot_t(.+)\.vtp$")
 
 
 def snapshot_name(t_star: float) -> str:
-    """File name of the snapshot at ``t_star`` (same ``:g`` label as snapshots/*.npz)."""
-    return f"snapshot_t{t_star:g}.vtp"
+    """File name of the snapshot at ``t_star`` (config.names.time_label, as snapshots/*.npz)."""
+    return f"snapshot_t{time_label(t_star)}.vtp"
 
 
 def _data_array(name: str, values: np.ndarray, components: int = 1, tuples: bool = False) -> str:

@@ -18,11 +18,14 @@ density drift (particles pull apart where the flow stretches, a gap opens along 
 interface held by surface tension).  Following the DF+DI family of ISPH schemes (e.g.
 Hu & Adams 2007, Asai et al. 2012), the source is
 
-    div v*_i / dt + gamma (psi0 - psi*_i) / (psi0 dt^2),
+    div v*_i / dt + gamma (psi0 - psi*_i) / (psi0 dt dt_r),
 
 the second term demanding that the number density at r* return to the lattice value
 psi0 = 1/dx^2 within about 1/gamma steps (``solver.density_relaxation``, gamma = 0 turns
-it off).  At rest on the lattice psi* = psi0 and the term vanishes.
+it off).  At rest on the lattice psi* = psi0 and the term vanishes.  dt_r is the step dt
+itself, except for a step to an output time just after another, where it is at least a
+quarter of the time-step limits' step (timestep.relaxation_step): a step of 1e-7 t* would otherwise
+demand the density back at 1e7 times the speed.
 
 Pair density across the interface (``solver.pair_density``).  The mean (rho_i + rho_j)/2
 is exact for the hydrostatic pressure of a flat density jump only when the jump lies
@@ -279,8 +282,16 @@ class PressureSolver:
         self.steps_since_build = 0
         self.last_iterations = 0
 
-    def assemble(self, h: float, dt: float) -> sp.csr_matrix:
-        _assemble(self.st, self.at_step, h, dt, self.psi0, self.relax, self.indptr,
+    def assemble(self, h: float, dt: float, dt_relax: float | None = None) -> sp.csr_matrix:
+        """The matrix (a view of buffers the next call overwrites) and ``self.b`` of a step
+        of ``dt`` s, the density term relaxing over ``dt_relax`` s (default ``dt``;
+        timestep.relaxation_step)."""
+        relax = self.relax
+        if dt_relax is not None and dt_relax != dt:
+            # gamma / (dt dt_r) = (gamma dt / dt_r) / dt^2; a step that keeps its own
+            # dt_r keeps gamma as it is, and so the bits of its source
+            relax = self.relax * (dt / dt_relax)
+        _assemble(self.st, self.at_step, h, dt, self.psi0, relax, self.indptr,
                   self.indices, self.data, self.b)
         return _csr_view(self.data, self.indices, self.indptr, self.n)
 
@@ -291,9 +302,10 @@ class PressureSolver:
                   self.proxy_diag, self.proxy_ptr, self.proxy_idx, self.proxy_val)
         return _csr_view(self.proxy_val, self.proxy_idx, self.proxy_ptr, self.n)
 
-    def solve(self, h: float, dt: float, p0: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+    def solve(self, h: float, dt: float, p0: np.ndarray,
+              dt_relax: float | None = None) -> tuple[np.ndarray, SolveInfo]:
         t0 = time.perf_counter()
-        a = self.assemble(h, dt)
+        a = self.assemble(h, dt, dt_relax)
         b = self.b - self.b.mean()  # project onto the range of A (null space: constants)
         t1 = time.perf_counter()
         rebuilt = False

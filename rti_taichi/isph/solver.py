@@ -300,6 +300,8 @@ class Simulation:
             self.reorder()
             self.timers.neighbours += time.perf_counter() - t0
         dt, limit, landed = self.choose_dt(t_stop)
+        dt_relax = timestep.relaxation_step(
+            dt, timestep.natural_step(d, s, self.max_speed, self.max_acc)[0])
         predict_positions(st, dt)
         self.refresh_geometry()
         t0 = time.perf_counter()
@@ -317,7 +319,7 @@ class Simulation:
             self._substep_viscosity(dt, n_sub)
         boundary.fill_ghost_velocity_div(st, st.vstar)
         self.timers.forces += time.perf_counter() - t0
-        p, info = self.ppe.solve(h, dt, self.p)
+        p, info = self.ppe.solve(h, dt, self.p, dt_relax)
         self.timers.ppe_assembly += info.t_assemble
         self.timers.amg_setup += info.t_setup
         self.timers.krylov += info.t_solve

@@ -32,6 +32,17 @@ import math
 # STEP_COUNT_SLACK steps above it, it counts as that whole number (no extra tiny step)
 STEP_COUNT_SLACK = 1e-9
 
+# The density-invariance source of the PPE, gamma (psi0 - psi*) / (psi0 dt^2), asks for
+# the number density back within about 1/gamma *steps* (isph/pressure.py): over a step of
+# 1e-7 t* the velocity it sets is 1/dt times larger, and one such step wrecks a run (two
+# output times 1e-7 apart: max speed 26 sqrt(gH) at 16 across).  The source relaxes over
+# at least RELAX_STEP_FLOOR of the limits' step.  Landing alone keeps a step near that
+# step: the first of an interval's equal steps is at least half of it, and the last can
+# be shorter only as far as the limits' step grew meanwhile (the default run: 0.48 of it
+# at 60x120, 0.95 at 100x200, at worst).  So a quarter is never reached there, and those
+# runs keep their bits; only an output time just after another makes such a step.
+RELAX_STEP_FLOOR = 0.25
+
 
 def nu_max(d) -> float:
     """The larger kinematic viscosity of the two phases (m^2/s)."""
@@ -69,18 +80,29 @@ def limits(d, s, max_speed: float, max_acc: float) -> dict:
     return lim
 
 
+def natural_step(d, s, max_speed: float, max_acc: float) -> tuple[float, str]:
+    """(dt, the name of the limit that set it): the smallest limit, or the fixed step
+    (s), before any landing on an output time."""
+    if s.dt_fixed is not None:
+        return s.dt_fixed * d.time_unit, "fixed"
+    lim = limits(d, s, max_speed, max_acc)
+    name = min(lim, key=lim.get)
+    return lim[name], name
+
+
+def relaxation_step(dt: float, natural: float) -> float:
+    """The step (s) over which the PPE's density-invariance term relaxes: ``dt``, but no
+    shorter than RELAX_STEP_FLOOR times the ``natural`` step (see RELAX_STEP_FLOOR)."""
+    return max(dt, RELAX_STEP_FLOOR * natural)
+
+
 def choose(d, s, max_speed: float, max_acc: float,
            remaining: float) -> tuple[float, str, bool]:
-    """(dt, the name of the limit that set it, landed): the smallest limit, or the fixed
-    step, shortened so that ``remaining`` seconds to the next output time are covered by
-    equal steps; ``landed`` when this step is the last of them (the run is then at the
-    output time: the schedule's event is reached, app/schedule.py)."""
-    if s.dt_fixed is not None:
-        dt, name = s.dt_fixed * d.time_unit, "fixed"
-    else:
-        lim = limits(d, s, max_speed, max_acc)
-        name = min(lim, key=lim.get)
-        dt = lim[name]
+    """(dt, the name of the limit that set it, landed): :func:`natural_step`, shortened
+    so that ``remaining`` seconds to the next output time are covered by equal steps;
+    ``landed`` when this step is the last of them (the run is then at the output time:
+    the schedule's event is reached, app/schedule.py)."""
+    dt, name = natural_step(d, s, max_speed, max_acc)
     if remaining <= 0:
         return dt, name, False
     n = max(1, math.ceil(remaining / dt - STEP_COUNT_SLACK))

@@ -8,8 +8,9 @@ configuration* (:func:`gfs_text`), runs it serially in the output folder and con
 what Gerris writes into the files our runs have, so ``rti-taichi compare`` can hold the
 two side by side.
 
-Output folder (default ``renders/<name>_gerris_L<level>``, made and marked as a run
-folder: :func:`rti_taichi.io.runfolder.prepare_folder`)::
+Output folder (default ``renders/<name>_gerris_L<level>``, made and marked as a peer
+folder, which ``run --overwrite`` does not replace, nor ``peer --overwrite`` an SPH run:
+:func:`rti_taichi.io.runfolder.prepare_folder`)::
 
     config.yaml          the resolved configuration the input was generated from
     <name>_L<level>.gfs  the Gerris input
@@ -138,6 +139,24 @@ def load_case(arg: str, overrides: list[str]) -> Config:
     return load_config(case_file(arg), overrides)
 
 
+def _adopt_earlier_peer_folder(folder: Path) -> None:
+    """Earlier releases marked a peer folder as a run folder: one whose summary.json
+    says Gerris wrote it is marked as the peer folder it is, so that --overwrite may
+    replace it (an SPH run, or a folder without that summary, is left as it is)."""
+    import json
+    from ...io.runfolder import read_marker, write_marker
+
+    if read_marker(folder, "run") is None:
+        return
+    try:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    if isinstance(summary, dict) and summary.get("solver") == "gerris" \
+            and not (folder / "checkpoints").exists():
+        write_marker(folder, "peer")
+
+
 def cmd_peer(args) -> int:
     from ...io.runfolder import prepare_folder, resolve
 
@@ -150,12 +169,16 @@ def cmd_peer(args) -> int:
         return 0
     exe = shutil.which(args.executable)
     if exe is None:
-        print(f"rti-taichi: error: {args.executable} not found: {INSTALL_HINT}",
-              file=sys.stderr)
+        there = Path(args.executable).expanduser()
+        why = (f"is not an executable file" if there.is_file() else
+               f"not found: {INSTALL_HINT}")
+        print(f"rti-taichi: error: {args.executable} {why}", file=sys.stderr)
         return EXIT_FAILED
     folder = Path(args.output) if args.output else \
         Path("renders") / f"{cfg.name}_gerris_L{level}"
-    lock = prepare_folder(folder, args.overwrite, False)
+    if args.overwrite:
+        _adopt_earlier_peer_folder(folder)
+    lock = prepare_folder(folder, args.overwrite, False, kind="peer")
     folder = resolve(folder)
     with lock:
         output.write_text(folder / "config.yaml", cfg.to_yaml())

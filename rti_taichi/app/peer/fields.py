@@ -121,6 +121,11 @@ def interface_from_fraction(frac: np.ndarray, width: float, height: float,
 def field_interface(path: Path, cfg: Config, level: int, boxes: Boxes):
     """(t*, the interface polylines in m, leaf cells) of one Gerris field file."""
     t, cols = parse_field(output.read_text(path, "Gerris field output"), path)
+    if cfg.case.sides == "periodic":
+        # a row of periodic boxes is a cycle of edges, and Gerris may place any of its
+        # boxes a whole period to the left (box 2 at x < -0.5 for two boxes): whole box
+        # sides, so the quadtree stays aligned once x is wrapped into the row
+        cols["x"] = np.mod(cols["x"] + 0.5, boxes.nx) - 0.5
     frac = fraction_grid(cols, level, boxes, path)
     lines = interface_from_fraction(frac, cfg.case.width, cfg.case.height,
                                     cfg.case.sides == "periodic")

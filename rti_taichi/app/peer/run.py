@@ -64,10 +64,12 @@ class PeerRun:
                 out.append((m.group(1), int(m.group(2)), p))
         return sorted(out, key=lambda e: (e[1], e[0]))
 
-    def _convert(self, final: bool) -> None:
+    def _convert(self, final: bool, stopped: bool = False) -> None:
         """Convert every complete field file, then remove it: while Gerris runs, those of
         the periodic event but its newest (Gerris closes an event's file when it opens
-        the event's next one); once it has ended, all."""
+        the event's next one); once it has ended, all.  A file that cannot be read is
+        left out with a warning only when Gerris was ``stopped`` by a signal (it may have
+        been writing it); otherwise the DataError stands: the run failed."""
         from ...analysis.interface import interface_path, tips, write_interface_csv
 
         found = self._fields()
@@ -81,7 +83,7 @@ class PeerRun:
             try:
                 t, lines, cells = field_interface(path, self.cfg, self.level, self.boxes)
             except output.DataError as exc:
-                if not final:
+                if not (final and stopped):
                     raise
                 self.log(f"rti-taichi: warning: {exc} (Gerris stopped while writing it; "
                          f"left out)")
@@ -147,7 +149,10 @@ class PeerRun:
             for s in EXIT_SIGNAL:
                 signal.signal(s, stop)
             with open(log_tmp, "wb") as logf:
-                proc = subprocess.Popen([self.exe, gfs_name], cwd=self.folder, stdout=logf,
+                # "./": a case name may begin with '-', which gerris2D would read as
+                # an option
+                proc = subprocess.Popen([self.exe, "./" + gfs_name], cwd=self.folder,
+                                        stdout=logf,
                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                         env=gerris_env(), preexec_fn=_die_with_parent)
             state = {"offset": 0, "rest": ""}
@@ -160,8 +165,12 @@ class PeerRun:
                     break
                 self._convert(final=False)
                 time.sleep(POLL_S)
-            if proc.returncode == 0:
+            short = self._short_of_end()
+            if proc.returncode == 0 and not short:
                 status, code = "completed", 0
+            elif proc.returncode == 0:
+                reason = (f"{Path(self.exe).name} exited with 0 but {short}; its log: "
+                          f"{LOG_NAME}")
             else:
                 tail = " | ".join(log_tmp.read_text(errors="replace").strip()
                                   .splitlines()[-3:])
@@ -175,7 +184,7 @@ class PeerRun:
                       f"stopped, its outputs until then converted")
             if proc is not None:
                 self._end(proc)
-                self._convert(final=True)
+                self._convert(final=True, stopped=True)
         except Exception as exc:         # recorded in summary.json, then raised again
             error = exc
             reason = f"{type(exc).__name__}: {exc}"[:400]
@@ -198,6 +207,16 @@ class PeerRun:
         if error is not None:
             raise error
         return code
+
+    def _short_of_end(self) -> str:
+        """'' if the diagnostics reach the last scheduled output time, else what is
+        missing (Gerris can exit 0 without having run: an input it did not read)."""
+        if not self.rows:
+            return "no output of it could be read"
+        last, end = self.rows[-1]["t_star"], self.grid[-1] if self.grid else None
+        if end is not None and last < end - 1e-9 * max(1.0, abs(end)):
+            return f"its outputs end at t* = {last:g}, before t_end = {end:g}"
+        return ""
 
     def _reaped(self, proc, wstatus: int, ru) -> None:
         proc.returncode = os.waitstatus_to_exitcode(wstatus)

@@ -17,6 +17,7 @@ import numpy as np
 
 from ...analysis import interface
 from ...config import Config
+from ...config.names import time_label
 from ...io import output
 from .protocol import StudyRun
 
@@ -106,7 +107,7 @@ def particle_tips(md: MemberData, t: float) -> tuple[float, float]:
     r = md.row_at(t)
     if r is not None:
         return float(r["y_spike"]), float(r["y_bubble"])
-    snap = md.run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
+    snap = md.run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz"
     if snap.is_file():
         from ...isph.diagnostics import tips, vertical
         z = output.load_npz(snap, keys=("y", "phase"), what="snapshot")

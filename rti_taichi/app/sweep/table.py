@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ...analysis.growth import AMPLITUDE_COLUMN, amplitude_column, measure
+from ...config.names import time_label
 from ...io import output
 from .members import Member, Sweep, _fmt_value, _read_json
 
@@ -47,7 +48,7 @@ def member_growth(info: "MemberInfo") -> dict:
 def _snapshot_tips(run_dir: Path, t: float, rows: list[dict]) -> tuple[float, float]:
     from ...isph.diagnostics import tips, vertical
 
-    snap = run_dir / "snapshots" / f"snapshot_t{t:g}.npz"
+    snap = run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz"
     if snap.is_file():
         try:   # a damaged snapshot: the diagnostics row below, if there is one
             z = output.load_npz(snap, ("y", "phase"), "snapshot")
