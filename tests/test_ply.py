@@ -101,9 +101,34 @@ def test_quads_and_bad_indices_are_refused(tmp_path):
 def test_a_users_file_is_never_replaced(tmp_path):
     path = tmp_path / "mine.ply"
     path.write_bytes(b"user data")
-    with pytest.raises(DataError, match="not replaced"):
+    # outside a run folder there is no manifest: the message says so, not "not ours"
+    with pytest.raises(DataError, match="outside a run folder rti-taichi never replaces"):
         write_ply(path, *_mesh())
     assert path.read_bytes() == b"user data"
+
+
+@pytest.mark.parametrize("vertices, faces, message", [
+    (np.random.default_rng(0).random((6, 3)), [[0, 1, 2, 3], [1, 2, 3, 4], [2, 3, 4, 5]],
+     r"faces must be an \(F, 3\) array"),            # quads were cut into wrong triangles
+    (np.random.default_rng(0).random((6, 2)), [[0, 1, 2]], r"vertices must be an \(N, 3\)"),
+    (np.random.default_rng(0).random((6, 3)), [[0, 1, 1.7]], "integer vertex indices"),
+    (np.array([[np.nan, 0, 0], [0, 0, 0], [1, 1, 1]]), [[0, 1, 2]], "not finite"),
+])
+def test_the_writer_refuses_what_it_would_reshape(vertices, faces, message):
+    with pytest.raises(ValueError, match=message):
+        ply_bytes(vertices, faces)
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda d: d.replace(b"binary_little_endian 1.0", b"binary_little_endian 9.9", 1),
+     "header line 'format binary_little_endian 9.9'"),
+    (lambda d: d.replace(b"\n", b"\r\n", d.index(b"end_header") // 4), "CRLF"),
+])
+def test_header_version_and_line_ends(tmp_path, damage, message):
+    path = tmp_path / "h.ply"
+    path.write_bytes(damage(ply_bytes(*_mesh())))
+    with pytest.raises(DataError, match=message):
+        read_ply(path)
 
 
 def test_interface_ply_is_the_surface(tmp_path):

@@ -110,5 +110,5 @@ def test_pvd_is_rebuilt_from_the_folder(tmp_path):
     assert read_pvd(tmp_path / "vtk" / "snapshots.pvd") == [(0.5, "snapshot_t0.5.vtp"),
                                                              (2.0, "snapshot_t2.vtp")]
     assert read_vtp(tmp_path / "vtk" / "snapshot_t2.vtp")["pressure"].tolist() == [0, 1, 2, 3, 4]
-    with pytest.raises(ValueError, match="'p' has 4 values"):
+    with pytest.raises(ValueError, match=r"'p' has shape \(4,\)"):
         write_snapshot_vtp(tmp_path, 1.0, dict(arrays, p=np.zeros(4)))

@@ -55,3 +55,31 @@ def test_3d_without_vz_is_refused():
     arrays["z"] = arrays["z"][:-1]
     with pytest.raises(ValueError, match="'z'"):
         polydata_xml(arrays, 0.0)
+
+
+def test_arrays_of_the_wrong_shape_or_kind_are_refused():
+    """(p of shape (n, 2) was written as 2n values under NumberOfPoints n; a phase of
+    0.6 became 0; a missing x was a KeyError)"""
+    for name, value, message in (("p", lambda a: np.zeros((len(a["x"]), 2)), "'p' has shape"),
+                                 ("phase", lambda a: np.full(len(a["x"]), 0.6),
+                                  "whole numbers"),
+                                 ("x", lambda a: None, "no array 'x'")):
+        arrays = _state()
+        arrays[name] = value(arrays)
+        with pytest.raises(ValueError, match=message):
+            polydata_xml(arrays, 0.0)
+    arrays = _state()
+    arrays["phase"] = arrays["phase"].astype(float)         # whole floats are fine
+    polydata_xml(arrays, 0.0)
+
+
+def test_a_users_index_stops_the_snapshot_before_it_is_written(tmp_path):
+    from rti_taichi.io.output import DataError
+    from rti_taichi.io.runfolder import write_marker
+
+    write_marker(tmp_path)
+    (tmp_path / "vtk").mkdir()
+    (tmp_path / "vtk" / "snapshots.pvd").write_text("my index\n")
+    with pytest.raises(DataError, match="snapshots.pvd"):
+        write_snapshot_vtp(tmp_path, 1.0, _state())
+    assert sorted(p.name for p in (tmp_path / "vtk").iterdir()) == ["snapshots.pvd"]

@@ -165,6 +165,11 @@ def refuse_foreign(path) -> None:
     """Refuse (DataError) to replace an existing file that this program did not write:
     replacing a file is deleting it."""
     if os.path.lexists(path) and not is_own(path):
+        if owning_run_folder(path) is None:
+            # no manifest to tell this program's earlier file from anyone else's
+            raise DataError(f"{path} exists; outside a run folder rti-taichi never "
+                            f"replaces a file (it cannot tell its own from yours): move it "
+                            f"away or choose another name")
         raise DataError(f"{path} exists and was not written by rti-taichi (or changed "
                         f"since); it is not replaced: move it away or choose another name")
 

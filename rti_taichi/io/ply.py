@@ -55,8 +55,21 @@ def ply_bytes(vertices, faces, comments: tuple[str, ...] = ()) -> bytes:
 
     ``vertices``: (N, 3) coordinates [m]; ``faces``: (F, 3) vertex indices (0-based);
     ``comments``: header comment lines (no newlines)."""
-    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    f = np.asarray(faces).reshape(-1, 3)
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if v.size == 0:
+        v = v.reshape(0, 3)
+    if f.size == 0:
+        f = f.reshape(0, 3).astype(np.int64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must be an (N, 3) array, got shape {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"faces must be an (F, 3) array of triangles, got shape {f.shape}")
+    if f.dtype.kind not in "iu":
+        raise ValueError(f"faces must be integer vertex indices, got {f.dtype}")
+    if not np.isfinite(v).all():
+        raise ValueError(f"{int((~np.isfinite(v)).any(axis=1).sum())} vertices are not "
+                         f"finite")
     if f.size and (f.min() < 0 or f.max() >= len(v)):
         raise ValueError(f"faces index vertices 0..{len(v) - 1}, got {f.min()}..{f.max()}")
     head = ["ply", "format binary_little_endian 1.0"]
@@ -100,6 +113,8 @@ def _read_bytes(path: Path) -> bytes:
 def _parse_header(path: Path, data: bytes):
     """(body offset, comments, [(element, count, properties)]) with properties a list of
     (name, dtype) for scalars or (name, (count dtype, index dtype)) for lists."""
+    if data.startswith(b"ply\r\n"):
+        raise output.DataError(f"{path}: a PLY header with CRLF line ends; only LF is read")
     if not data.startswith(MAGIC):
         raise output.DataError(f"{path}: not a PLY file (no 'ply' first line)")
     end = data.find(END_HEADER, 0, MAX_HEADER_BYTES)
@@ -119,6 +134,8 @@ def _parse_header(path: Path, data: bytes):
                 comments.append(line[len("comment "):])
             elif words[0] == "format":
                 fmt = words[1]
+                if words[2] != "1.0":         # the only version of the format there is
+                    raise ValueError(line)
             elif words[0] == "element":
                 elements.append((words[1], int(words[2]), []))
             elif words[0] == "property" and words[1] == "list":

@@ -59,17 +59,24 @@ def polydata_xml(arrays: dict, t_star: float) -> str:
     """The ``.vtp`` document for one particle state: arrays x, y, vx, vy, p, phase, and in
     3-D z and vz (the third coordinate and velocity component; without them both are 0,
     the plane z = 0 of a 2-D run)."""
-    x = np.asarray(arrays["x"], dtype="<f8")
-    n = len(x)
     three_d = arrays.get("z") is not None
-    names = ("y", "vx", "vy", "p", "phase") + (("z", "vz") if three_d else ())
+    names = ("x", "y", "vx", "vy", "p", "phase") + (("z", "vz") if three_d else ())
     for name in names:
         if arrays.get(name) is None:
             raise ValueError(f"write_snapshot_vtp: no array {name!r} (a 3-D state has z "
                              f"and vz)")
-        if len(arrays[name]) != n:
-            raise ValueError(f"write_snapshot_vtp: array {name!r} has {len(arrays[name])} "
-                             f"values, x has {n}")
+    x = np.asarray(arrays["x"], dtype="<f8")
+    n = x.shape[0] if x.ndim == 1 else -1
+    for name in names:
+        a = np.asarray(arrays[name])
+        if a.ndim != 1 or a.shape[0] != n:
+            raise ValueError(f"write_snapshot_vtp: array {name!r} has shape {a.shape}; "
+                             f"every array is one value per particle, as x "
+                             f"{np.shape(arrays['x'])}")
+    phase_in = np.asarray(arrays["phase"])
+    if phase_in.dtype.kind not in "iub" and not np.array_equal(phase_in, np.rint(phase_in)):
+        raise ValueError("write_snapshot_vtp: phase must be whole numbers (0 light, 1 "
+                         "heavy)")
     points = np.zeros((n, 3), dtype="<f8")
     points[:, 0] = x
     points[:, 1] = np.asarray(arrays["y"], dtype="<f8")
@@ -156,6 +163,8 @@ def write_snapshot_vtp(run_dir, t_star: float, arrays: dict) -> Path:
     and z, vz in 3-D (z vertical there; the file's points are then (x, y, z))."""
     vtk_dir = Path(run_dir) / "vtk"
     path = vtk_dir / snapshot_name(t_star)
-    output.write_text(path, polydata_xml(arrays, float(t_star)))
+    text = polydata_xml(arrays, float(t_star))
+    output.refuse_foreign(vtk_dir / "snapshots.pvd")   # all or nothing: before the .vtp
+    output.write_text(path, text)
     write_pvd(vtk_dir)
     return path
