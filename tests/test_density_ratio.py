@@ -88,5 +88,5 @@ def test_surface_tension_stabilises_short_waves(tmp_path):
         amp[bond] = a
         print(f"\nBo = {bond}: a0 = {a[0]:.4f}, max a/a0 = {a.max() / a[0]:.3f}, "
               f"final a/a0 = {a[-1] / a[0]:.3f} at t* = {rows[-1]['t_star']:.2f}")
-    assert amp[20].max() < 1.2 * amp[20][0]
-    assert amp[100].max() > 3.0 * amp[100][0]
+    assert amp[20].max() < 1.2 * amp[20][0]      # measured 1.00
+    assert amp[100].max() > 9.5 / 1.5 * amp[100][0]   # measured 9.5 (the README's)

@@ -12,7 +12,7 @@ def test_integral_is_one():
     for h in (0.01, 0.3, 1.0):
         val, _ = quad(lambda r: 2 * np.pi * r * w_numpy(r, h), 0, 3 * h, limit=200,
                       points=[h, 2 * h])
-        assert abs(val - 1.0) < 1e-6
+        assert abs(val - 1.0) < 1e-12      # measured 2.2e-16 (quadrature rounding)
 
 
 def test_positive_monotone_compact():
@@ -45,10 +45,12 @@ def test_partition_of_unity_on_lattice():
         sim.refresh_geometry()
         out = np.zeros(sim.st.n_fluid)
         _shepard(sim.st, sim.h, out)
-        assert np.max(np.abs(out - 1.0)) < 1e-3
-        # and psi is 1/dx^2 (the lattice number density) to the same accuracy
+        # exact by construction (psi is the same sum, mirrors included): 1.3e-15 measured
+        assert np.max(np.abs(out - 1.0)) < 1e-12
+        # psi is 1/dx^2 (the lattice number density) to the lattice sum's error of the
+        # kernel's integral: 6.3e-5 (h = dx) and 4.5e-5 (1.3 dx) measured, bound 1e-4
         psi = sim.st.fluid("psi")
-        assert np.max(np.abs(psi * sim.d.dx ** 2 - 1.0)) < 1e-3
+        assert np.max(np.abs(psi * sim.d.dx ** 2 - 1.0)) < 1e-4
 
 
 def test_the_support_radius_has_one_value():

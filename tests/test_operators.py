@@ -79,9 +79,11 @@ def test_ppe_laplacian_of_quadratic_field():
     ("harmonic", (0.0, 0.0)),    # v = (x^2 - y^2, -2xy)
 ])
 def test_viscous_laplacian_of_divfree_quadratics(field, exact):
-    """The solver's viscous Laplacian (Morris form) is exact to 2 % of the field's
-    curvature scale on divergence-free quadratics; the paper's divergence-free form is
-    printed for comparison (it suffers from the lattice's anisotropic 4th moments)."""
+    """The solver's viscous Laplacian (Morris form, renormalised) is exact on quadratics:
+    its error is rounding (8.8e-13 and 1.2e-12 here; bound 1e-10, far below any
+    discretisation error and far above rounding).  The paper's divergence-free form
+    suffers from the lattice's anisotropic 4th moments: 1.35 for the harmonic field (the
+    README's number), 0.34 for the shear."""
     sim = make_sim("resolution.nx=30", "case.density_ratio=1.0", "case.viscosity_ratio=1.0")
     sim.refresh_geometry()
     st = sim.st
@@ -98,7 +100,9 @@ def test_viscous_laplacian_of_divfree_quadratics(field, exact):
         out = st.fluid("acc")
         errs[divfree] = np.abs(out[interior] - np.array(exact)).max()
     print(f"\n{field}: max error Morris form {errs[0]:.3g}, divergence-free form {errs[1]:.3g}")
-    assert errs[0] < 0.02 * 2.0
+    assert errs[0] < 1e-10
+    if field == "harmonic":
+        assert 1.3 < errs[1] < 1.4
 
 
 def test_full_viscous_stress_with_varying_viscosity():
@@ -108,7 +112,8 @@ def test_full_viscous_stress_with_varying_viscosity():
     (grad v)^T . grad mu = (0.6 x, y).  The full form must hit the exact value as closely
     as the constant-mu Laplacian does (2 % of the curvature scale 2, above); the
     Laplacian-only form misses it by the dropped term, (0.6 x, y): up to 1.9 m/s^2
-    in this 1 x 2 box (both errors are printed)."""
+    in this 1 x 2 box.  Measured: 1.93e-4 and 1.88 (the README's 2e-4 and 1.9); the
+    bounds are 1.5 times those (3e-4, and 1.88 / 1.5)."""
     sim = make_sim("resolution.nx=30", "case.density_ratio=1.0", "case.viscosity_ratio=1.0")
     sim.refresh_geometry()
     st = sim.st
@@ -126,8 +131,8 @@ def test_full_viscous_stress_with_varying_viscosity():
         viscosity.viscous_and_gravity(st, sim.h, 0.0, 0, full, 1.0)
         errs[full] = np.abs(st.fluid("acc")[interior] - exact).max()
     print(f"\nmax error: full stress {errs[1]:.3g}, Laplacian only {errs[0]:.3g}")
-    assert errs[1] < 0.02 * 2.0
-    assert errs[0] > 0.3
+    assert errs[1] < 3e-4
+    assert errs[0] > 1.88 / 1.5
 
 
 def _sine_errors(nx):
@@ -154,5 +159,7 @@ def test_operator_convergence_order():
     order_l = np.polyfit(np.log(dx), np.log(el), 1)[0]
     print(f"\ngradient errors {eg}, order {order_g:.2f}; Laplacian errors {el}, "
           f"order {order_l:.2f}")
-    assert order_g >= 1.5
-    assert order_l >= 1.0
+    # second order for both (the README's 1.94 and 1.99; the renormalised operators are
+    # exact on linear / quadratic fields, so the leading error is O(dx^2))
+    assert order_g >= 1.8
+    assert order_l >= 1.8

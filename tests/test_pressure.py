@@ -32,7 +32,7 @@ def test_manufactured_pressure_is_recovered():
     pe = _p_exact(x[:, 0], x[:, 1])
     err = np.linalg.norm((p - p.mean()) - (pe - pe.mean())) / np.linalg.norm(pe - pe.mean())
     print(f"\nmanufactured PPE: relative L2 error {err:.2e}, {info.iterations} CG iterations")
-    assert err < 1e-2
+    assert err < 2.4e-3        # 1.5 x the measured 1.6e-3 (the README's)
 
     # the projection removes the divergence of v*: report the reduction
     sim.ppe.set_pressure(p)

@@ -104,6 +104,7 @@ def test_rest_in_3d_is_the_rest_in_2d_at_the_same_resolution():
     speeds = [rest_speed(dim, 12) for dim in (2, 3)]
     print(f"\nmax speed at t* = 2, 12 across: 2-D {speeds[0]:.3e}, 3-D {speeds[1]:.3e}")
     assert speeds[0] > 0 and abs(speeds[1] / speeds[0] - 1) < 0.05
+    assert speeds[1] < 1.5 * 1.12e-2              # the README's 1.12e-2 at 12 across
 
 
 def test_rest_in_3d_is_exact_with_the_step_pair_density():
