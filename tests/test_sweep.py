@@ -280,3 +280,124 @@ def test_the_table_of_a_3d_sweep_takes_the_tips_from_z(tmp_path):
     assert again.returncode == 0 and "Traceback" not in again.stdout + again.stderr
     row = read_table(out / "sweep.csv")[0]
     assert float(row["y_spike_t0.1"]) == pytest.approx(float(last["y_spike"]), abs=1e-12)
+
+
+# ------------------------------------------- what a reviewer tried (each failed before)
+ONE_MEMBER = {"case.bond": [100]}
+
+
+def _hold_lock(folder):
+    """A process holding ``folder``'s run lock, as a member run does (returned running)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    code = ("import sys, time\nfrom rti_taichi.io.runfolder import lock_folder\n"
+            "lock = lock_folder(sys.argv[1])\nprint('locked', flush=True)\ntime.sleep(600)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(folder)],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "locked"
+    return proc
+
+
+def test_a_second_sweep_into_a_running_sweeps_folder_is_refused(tmp_path):
+    spec = write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER)
+    holder = _hold_lock(tmp_path / "out")         # the first sweep, still running
+    try:
+        from rti_taichi.io.runfolder import write_marker
+        write_marker(tmp_path / "out", "sweep")
+        res = rti("sweep", str(spec))
+    finally:
+        holder.kill()
+        holder.wait()
+    assert res.returncode == 2 and "is in use" in res.stderr, res.stdout + res.stderr
+    assert not (tmp_path / "out" / "base.yaml").exists()     # nothing rewritten
+
+
+def test_a_member_still_running_elsewhere_is_left_alone(tmp_path):
+    """Its sweep was killed and its member runs on: a re-run neither truncates its log
+    nor starts it again, and says so (before: the log was wiped, the member 'failed')."""
+    spec = write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER)
+    out = tmp_path / "out"
+    (out / "logs").mkdir(parents=True)
+    from rti_taichi.io.runfolder import write_marker
+    write_marker(out, "sweep")                    # the killed sweep's folder
+    log = out / "logs" / "bond=100.log"
+    log.write_text("$ python -m rti_taichi run --quiet base.yaml\nthe first session\n")
+    holder = _hold_lock(out / "bond=100")
+    write_marker(out / "bond=100")                # a member's run folder
+    try:
+        dry = rti("sweep", str(spec), "--dry-run")
+        res = rti("sweep", str(spec))
+    finally:
+        holder.kill()
+        holder.wait()
+    assert "running" in dry.stdout and f"pid {holder.pid}" in dry.stdout, dry.stdout
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "already running in another process" in res.stdout
+    assert log.read_text().endswith("the first session\n")
+    row = read_table(out / "sweep.csv")[0]
+    assert row["status"] == "running"
+
+
+def test_a_member_decides_on_its_worker_whether_to_resume(tmp_path):
+    """A task run again (dask reschedules a lost worker's) with the plan's 'fresh' finds
+    the member's checkpoints and resumes, instead of --overwrite-ing them."""
+    from rti_taichi.app.sweep import run_member
+    spec_file = write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER)
+    assert rti("sweep", str(spec_file)).returncode == 0
+    sw = load_sweep(spec_file)
+    m = sw.members[0]
+    summary = json.loads((m.run_dir / "summary.json").read_text())
+    spec = {"name": m.name, "run_dir": str(m.run_dir), "base_yaml": str(sw.folder / "base.yaml"),
+            "set_args": m.set_args(), "mode": "fresh", "render": False, "threads": 1,
+            "log": str(sw.folder / "logs" / f"{m.name}.log"),
+            "record": str(sw.folder / "logs" / f"{m.name}.json"),
+            "expected": sw.member_config(m).to_dict()}
+    rec = run_member(spec)                   # complete: nothing runs, nothing is replaced
+    assert rec["status"] == "completed" and rec["wall_s"] == 0.0
+    assert json.loads((m.run_dir / "summary.json").read_text()) == summary
+    (m.run_dir / "summary.json").unlink()    # as if killed before the end
+    rec = run_member(spec)
+    assert rec["mode"] == "resume" and rec["status"] == "completed", rec
+
+
+def test_the_table_reads_a_section_override_and_not_a_blocked_folder(tmp_path):
+    from rti_taichi.app.sweep.members import Member
+    sw = load_sweep(write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER,
+                                members=[{"case": {"bond": 200}}]))
+    section = [m for m in sw.members if isinstance(m, Member) and "case" in m.overrides][0]
+    assert sw.value(section, "case.bond") == 200          # before: the base's 100
+    spec = write_sweep(tmp_path / "t.yaml", tmp_path / "out2", grid=ONE_MEMBER)
+    assert rti("sweep", str(spec)).returncode == 0
+    edited = json.loads(json.dumps(TINY_BASE))
+    edited["case"]["reynolds"] = 1000                     # the sweep file edited
+    spec = write_sweep(tmp_path / "t.yaml", tmp_path / "out2", grid=ONE_MEMBER, base=edited)
+    assert rti("sweep", str(spec)).returncode == 1
+    row = read_table(tmp_path / "out2" / "sweep.csv")[0]
+    assert row["status"] == "failed" and row["growth_measured"] in ("", "nan")
+    assert row["growth_fit"].startswith("not run")
+
+
+def test_members_stop_when_the_sweep_is_killed(tmp_path):
+    """SIGKILL of the sweep (no handler runs): its member gets SIGTERM from the kernel
+    (PR_SET_PDEATHSIG), checkpoints and stops; before, it ran on into the folder (here:
+    to the wall, at t* = 6.6, 'stopped_at_wall')."""
+    import os
+    import signal
+    import time
+    from rti_taichi.io.runfolder import in_use
+    long = json.loads(json.dumps(TINY_BASE))
+    long["time"]["t_end"] = 50.0
+    spec = write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER, base=long)
+    proc = subprocess.Popen([sys.executable, "-m", "rti_taichi", "sweep", str(spec)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    member = tmp_path / "out" / "bond=100"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (member / "diagnostics.csv").exists():
+        time.sleep(0.2)
+    assert in_use(member) is not None
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 60
+    while time.time() < deadline and in_use(member) is not None:
+        time.sleep(0.2)
+    assert in_use(member) is None, "the member ran on after its sweep was killed"
+    assert json.loads((member / "summary.json").read_text())["status"] == "interrupted"

@@ -248,6 +248,7 @@ def _add_sweep(sub):
 
 
 def cmd_sweep(args) -> int:
+    from ..io.runfolder import in_use
     from .sweep import load_sweep, member_state, execute
 
     sw = load_sweep(args.sweep, output_dir=args.output)
@@ -259,6 +260,9 @@ def cmd_sweep(args) -> int:
             except ConfigError as exc:
                 expected, note = None, f"  (will fail: {exc})"
             state, why = member_state(m.run_dir, expected)
+            owner = in_use(m.run_dir)
+            if owner is not None:
+                state, note = "running", f"  ({owner})" + note
             print(f"{m.name:<40s} {state:<7s} {m.run_dir}{note}")
         print(f"{len(sw.members)} member(s); sweep folder {sw.folder}")
         return 0

@@ -209,6 +209,23 @@ def lock_folder(run_dir: Path):
     return f
 
 
+def in_use(run_dir: Path) -> str | None:
+    """Who holds the folder's lock (its lock file's text, e.g. 'pid 123 on host'), or None
+    if nobody does: a look, not a claim (the lock is released at once)."""
+    path = Path(run_dir) / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:
+        return None              # no lock file (or a link: lock_folder refuses it)
+    with os.fdopen(fd, "r") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return f.read(200).strip() or "another process"
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+    return None
+
+
 _KIND_NAMES = {"run": "a run folder", "peer": "a grid solver's (peer) folder",
                "sweep": "a sweep folder", "compare": "a compare folder",
                "rerender": "a rerender folder", "figures": "a figures folder"}

@@ -170,7 +170,7 @@ def cmd_peer(args) -> int:
     exe = shutil.which(args.executable)
     if exe is None:
         there = Path(args.executable).expanduser()
-        why = (f"is not an executable file" if there.is_file() else
+        why = ("is not an executable file" if there.is_file() else
                f"not found: {INSTALL_HINT}")
         print(f"rti-taichi: error: {args.executable} {why}", file=sys.stderr)
         return EXIT_FAILED

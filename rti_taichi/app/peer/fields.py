@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import re
-import signal
 import subprocess
 from pathlib import Path
 
@@ -170,15 +169,3 @@ def gerris_env() -> dict:
         env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
         env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
     return env
-
-
-def _die_with_parent():
-    """In the child before exec: SIGTERM when this process dies however it dies (Linux
-    prctl PR_SET_PDEATHSIG), so a killed peer command leaves no Gerris behind."""
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
-
-

@@ -17,7 +17,8 @@ from ...config import Config
 from ...io import output
 from .gfs import (DIAG_COLUMNS, EXIT_FAILED, EXIT_SIGNAL, FIELD_PREFIX, LOG_NAME, POLL_S,
                   box_layout, output_times)
-from .fields import (_NITER, _STEP, _die_with_parent, field_interface, gerris_env,
+from ..processes import die_with_parent
+from .fields import (_NITER, _STEP, field_interface, gerris_env,
                      gerris_version, parse_timing)
 
 
@@ -154,7 +155,7 @@ class PeerRun:
                 proc = subprocess.Popen([self.exe, "./" + gfs_name], cwd=self.folder,
                                         stdout=logf,
                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                        env=gerris_env(), preexec_fn=_die_with_parent)
+                                        env=gerris_env(), preexec_fn=die_with_parent)
             state = {"offset": 0, "rest": ""}
             while True:
                 pid, wstatus, ru = os.wait4(proc.pid, os.WNOHANG)

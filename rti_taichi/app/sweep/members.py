@@ -68,15 +68,31 @@ class Sweep:
                            overrides=m.set_args() + [f"name={config_name(m.name)}"])
 
     def value(self, m: Member, key: str):
-        """The member's value of a swept key: its override, else the base's value."""
+        """The member's value of a swept key: its override (``case.bond``, or inside one
+        of a whole section, ``case: {bond: 200}``), else the base's value."""
         if key in m.overrides:
             return m.overrides[key]
-        node: Any = self.base
-        for part in key.split("."):
-            if not isinstance(node, dict) or part not in node:
-                return None
-            node = node[part]
-        return node
+        parts = key.split(".")
+        for cut in range(len(parts) - 1, 0, -1):      # the longest overridden section
+            section = ".".join(parts[:cut])
+            if section in m.overrides:
+                found = _walk(m.overrides[section], parts[cut:])
+                if found is not _MISSING:
+                    return found
+        found = _walk(self.base, parts)
+        return None if found is _MISSING else found
+
+
+_MISSING = object()
+
+
+def _walk(node: Any, parts: list[str]):
+    """``node[parts[0]][parts[1]]...``, or _MISSING."""
+    for part in parts:
+        if not isinstance(node, dict) or part not in node:
+            return _MISSING
+        node = node[part]
+    return node
 
 
 def _yaml_value(v) -> str:

@@ -22,6 +22,7 @@ import yaml
 
 from ...config import ConfigError
 from ...io import output
+from ..processes import die_with_parent
 from .members import SUCCESS, Sweep, SweepError, _read_json, config_name, member_state
 from .table import MemberInfo, write_plot, write_table
 
@@ -114,6 +115,16 @@ def _open_log(path: Path) -> int:
     return output.open_no_follow(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
 
 
+def running_elsewhere(name: str, owner: str) -> dict:
+    """The record of a member that still runs in another process (an earlier sweep was
+    killed and its member ran on): its log and folder are left alone, and it is not
+    started a second time."""
+    return {"name": name, "status": "running", "returncode": None, "wall_s": 0.0,
+            "summary_written": False, "blocked": True,
+            "error": f"already running in another process ({owner}); not started again: "
+                     f"re-run the sweep once it has ended"}
+
+
 def run_member(spec: dict) -> dict:
     """Run one member in its own ``python -m rti_taichi run`` process; return its record.
 
@@ -121,10 +132,34 @@ def run_member(spec: dict) -> dict:
     set_args, mode ('fresh' | 'resume'), render, threads (None: decided here), log,
     record.  The record (name, status, error, returncode, wall_s, mode, threads, host)
     is also written to spec['record'] (JSON, atomically)."""
+    from ...io.runfolder import in_use
+
     run_dir = Path(spec["run_dir"])
     log_path = Path(spec["log"])
     log_path.parent.mkdir(parents=True, exist_ok=True)
     threads = _threads_here(spec.get("threads"))
+    rec = {"name": spec["name"], "mode": spec["mode"], "threads": threads,
+           "host": os.uname().nodename if hasattr(os, "uname") else ""}
+    owner = in_use(run_dir)
+    if owner is not None:
+        return dict(rec, **running_elsewhere(spec["name"], owner))
+    if "expected" in spec:
+        # the plan's fresh/resume was decided on the driver before any member ran; a task
+        # that dask runs again (its worker was lost) finds the member's checkpoints here
+        state, why = member_state(run_dir, spec["expected"])
+        if state == "conflict":
+            rec.update(status="failed", error=why, returncode=None, wall_s=0.0,
+                       summary_written=False)
+            output.write_json(spec["record"], rec)
+            return rec
+        if state == "done":
+            summary = _read_json(run_dir / "summary.json") or {}
+            rec.update(status=summary.get("status"), error="", returncode=0, wall_s=0.0,
+                       summary_written=True)
+            output.write_json(spec["record"], rec)
+            return rec
+        spec = dict(spec, mode=state)
+        rec["mode"] = state
     cmd = [sys.executable, "-m", "rti_taichi", "run", "--quiet"]
     if spec["mode"] == "resume":
         cmd += ["--resume", str(run_dir)]
@@ -135,8 +170,6 @@ def run_member(spec: dict) -> dict:
     if not spec.get("render"):
         cmd.append("--no-render")
     env = dict(os.environ, RTI_TAICHI_THREADS=str(threads))
-    rec = {"name": spec["name"], "mode": spec["mode"], "threads": threads,
-           "host": os.uname().nodename if hasattr(os, "uname") else ""}
     sp = run_dir / "summary.json"
     before = _stat_key(sp)
     t0 = time.time()
@@ -154,7 +187,7 @@ def run_member(spec: dict) -> dict:
         log.write("$ " + shlex.join(cmd) + "\n")
         log.flush()
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                stdin=subprocess.DEVNULL)
+                                stdin=subprocess.DEVNULL, preexec_fn=die_with_parent)
         with _children_lock:
             _children.add(proc)
         try:
@@ -185,7 +218,8 @@ def run_member(spec: dict) -> dict:
         error = _error_from_log(text) or f"exit code {code}"
         if code == 0:
             error = "the run exited 0 but wrote no summary.json"
-    rec.update(status=status, error=error, returncode=code, wall_s=round(wall, 3))
+    rec.update(status=status, error=error, returncode=code, wall_s=round(wall, 3),
+               summary_written=summary is not None)
     output.write_json(spec["record"], rec)
     return rec
 
@@ -287,10 +321,13 @@ def _check_options(engine, workers, scheduler, threads_per_run) -> None:
         raise SweepError(f"--threads-per-run must be >= 1, got {threads_per_run}")
 
 
-def _prepare(sw: Sweep) -> tuple[Path, Path, list[MemberInfo]]:
-    """The sweep folder (sweep.yaml, base.yaml, logs/) and every member's configuration."""
-    from ...io.runfolder import prepare_sweep_folder
+def _prepare(sw: Sweep) -> tuple[Path, Path, list[MemberInfo], object]:
+    """The sweep folder (sweep.yaml, base.yaml, logs/), every member's configuration and
+    the folder's lock, taken before anything is written: a second sweep into the same
+    folder would rewrite base.yaml under the first one's members and its table."""
+    from ...io.runfolder import lock_folder, prepare_sweep_folder
     folder = prepare_sweep_folder(sw.folder)
+    lock = lock_folder(folder)
     (folder / "logs").mkdir(exist_ok=True)
     output.write_text(folder / "sweep.yaml", sw.text)
     base_yaml = folder / "base.yaml"
@@ -302,19 +339,25 @@ def _prepare(sw: Sweep) -> tuple[Path, Path, list[MemberInfo]]:
         except ConfigError as exc:
             cfg, err = None, str(exc)
         infos.append(MemberInfo(member=m, cfg=cfg, cfg_error=err))
-    return folder, base_yaml, infos
+    return folder, base_yaml, infos, lock
 
 
 def _plan(infos: list[MemberInfo], folder: Path, base_yaml: Path, render: bool):
     """(to run: specs, already complete: records, blocked by a folder: records)."""
+    from ...io.runfolder import in_use
+
     todo, skipped, conflicts = [], [], []
     for info in infos:
         m = info.member
         expected = info.cfg.to_dict() if info.cfg is not None else None
+        owner = in_use(m.run_dir)
+        if owner is not None:
+            conflicts.append(running_elsewhere(m.name, owner))
+            continue
         state, why = member_state(m.run_dir, expected)
         if state == "conflict":
             conflicts.append({"name": m.name, "status": "failed", "error": why,
-                              "returncode": None, "wall_s": 0.0})
+                              "returncode": None, "wall_s": 0.0, "blocked": True})
             continue
         if state == "done":
             rec = _read_json(folder / "logs" / f"{m.name}.json")
@@ -336,7 +379,8 @@ def _plan(infos: list[MemberInfo], folder: Path, base_yaml: Path, render: bool):
         todo.append({"name": m.name, "run_dir": str(m.run_dir), "base_yaml": str(base_yaml),
                      "set_args": m.set_args(), "mode": state, "render": member_render,
                      "threads": None, "log": str(folder / "logs" / f"{m.name}.log"),
-                     "record": str(folder / "logs" / f"{m.name}.json"), "why": why})
+                     "record": str(folder / "logs" / f"{m.name}.json"), "why": why,
+                     "expected": expected})
     return todo, skipped, conflicts
 
 
@@ -400,7 +444,14 @@ def execute(sw: Sweep, engine: str = "local", workers: int | None = None,
     diverged or was interrupted, 130/143 if the sweep itself was interrupted."""
     log = log or _print
     _check_options(engine, workers, scheduler, threads_per_run)
-    folder, base_yaml, infos = _prepare(sw)
+    folder, base_yaml, infos, lock = _prepare(sw)
+    with lock:
+        return _execute(sw, engine, workers, scheduler, render, threads_per_run, log,
+                        folder, base_yaml, infos)
+
+
+def _execute(sw, engine, workers, scheduler, render, threads_per_run, log, folder,
+             base_yaml, infos) -> int:
     todo, skipped, conflicts = _plan(infos, folder, base_yaml, render)
     # members at once: the pool's size, or fewer if fewer are left to run
     if workers is None:

@@ -79,10 +79,15 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
     for k in sw.keys:
         v = sw.value(m, k)
         out[k] = json.dumps(v) if isinstance(v, (list, dict)) else v
-    summary = _read_json(m.run_dir / "summary.json") if rec else None
+    # a member blocked by a folder of another configuration did not run: what is in that
+    # folder is not its result; a summary.json this member's attempt did not write (it
+    # was killed) is an earlier session's
+    ran = bool(rec) and not rec.get("blocked")
+    summary = _read_json(m.run_dir / "summary.json") \
+        if ran and rec.get("summary_written", True) else None
     summary = summary if isinstance(summary, dict) else {}
     rows = []
-    if rec and (m.run_dir / "diagnostics.csv").is_file():
+    if ran and (m.run_dir / "diagnostics.csv").is_file():
         try:
             rows = output.read_csv(m.run_dir / "diagnostics.csv",
                                    ("t_star", "y_spike", "y_bubble"))
@@ -99,6 +104,9 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
     g = member_growth(info)
     if not rec and info.cfg is not None:
         g["note"] = ""              # pending: nothing to fit yet
+    elif rec and not ran:
+        g["note"] = "not run: " + ("it runs in another process" if rec["status"] == "running"
+                                   else "its folder holds another configuration")
     unit = g["unit"]
     out.update(a0=g["a0"], growth_measured=g["n"], growth_fit_points=g["points"],
                growth_fit=g["note"], growth_viscous=g["viscous"],
@@ -106,7 +114,7 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
                growth_viscous_star=g["viscous"] * unit,
                growth_inviscid_star=g["inviscid"] * unit)
     for t in snap_times:
-        ys, yb = _snapshot_tips(m.run_dir, t, rows) if rec else (math.nan, math.nan)
+        ys, yb = _snapshot_tips(m.run_dir, t, rows) if ran else (math.nan, math.nan)
         out[f"y_spike_t{t:g}"] = ys
         out[f"y_bubble_t{t:g}"] = yb
     out["run_dir"] = m.name
