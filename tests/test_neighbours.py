@@ -41,5 +41,28 @@ def test_overflow_is_a_clear_error():
     x = st.x.to_numpy()
     x[: st.n_fluid] *= 0.7
     st.x.from_numpy(x)
-    with pytest.raises(NeighbourOverflow, match="raise solver.neighbour_capacity"):
+    with pytest.raises(NeighbourOverflow, match=r"set solver.neighbour_capacity to at "
+                                                r"least \d+ to go on"):
         sim.refresh_geometry()
+
+
+def test_ghost_overflow_stops_the_run_as_an_overflow():
+    """Every particle packed into the corner within 3h of two walls: more ghosts than the
+    case is sized for.  Before: a plain RuntimeError, a traceback naming nothing."""
+    sim = make_sim("resolution.nx=12")
+    st = sim.st
+    x = st.x.to_numpy()
+    n = st.n_fluid
+    rng = np.random.default_rng(5)
+    x[:n, :2] = rng.uniform(0.001, 2.5 * sim.h, (n, 2))
+    st.x.from_numpy(x)
+    with pytest.raises(NeighbourOverflow, match="wall ghosts the case is sized for"):
+        sim.refresh_geometry()
+
+
+def test_tables_beyond_int32_indices_are_refused():
+    from rti_taichi.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match="resolution.nx: .* more than the 2\\^31 - 1 that "
+                                          "32-bit indices reach"):
+        load_config(overrides=["case.dim=3", "resolution.nx=125", "solver.h_over_dx=1.6"])

@@ -161,3 +161,30 @@ def test_encode_frames_from_pngs(tmp_path):
     assert len(back) == 3 and back[0].shape == (40, 30, 3)
     assert encode_frames([], tmp_path / "empty.mp4") is None
     assert not (tmp_path / "empty.mp4").exists()
+
+
+def test_bucket_slots_follow_particle_order():
+    """The counting sort gives each particle of a cell its rank among that cell's
+    particles in index order, the same bits at every call (a parallel atomic_add handed
+    out slots in thread order: 1 M particles in 4 cells came out in a different order at
+    every call with 2 threads)."""
+    from rti_taichi.render import raster
+    from rti_taichi.sph.runtime import init_taichi
+
+    init_taichi()
+    n, ncx, ncy = 1_000_000, 2, 2        # (the race showed in every call at this size)
+    rng = np.random.default_rng(11)
+    x, y = rng.random(n), rng.random(n)
+    phase, val = np.zeros(n, np.int32), rng.random(n)
+    cell = np.minimum((y * ncy).astype(int), ncy - 1) * ncx + np.minimum((x * ncx).astype(int), ncx - 1)
+    expect = np.zeros(n, np.int64)
+    for c in range(ncx * ncy):
+        members = np.flatnonzero(cell == c)
+        expect[members] = np.arange(members.size)
+    for _ in range(3):
+        count, start, slot = (np.zeros(ncx * ncy, np.int32), np.zeros(ncx * ncy, np.int32),
+                              np.zeros(n, np.int32))
+        sorted_ = [np.zeros(n) for _ in range(4)]
+        raster.build_grid(x, y, phase, val, n, 1.0 / ncx, 1.0 / ncy, ncx, ncy, count, start,
+                          slot, *sorted_)
+        np.testing.assert_array_equal(slot, expect)

@@ -344,6 +344,9 @@ def resource_estimate(cfg: Config) -> dict:
             "disk_bytes": int(disk)}
 
 
+INT32_MAX = 2 ** 31 - 1    # the largest index of an int32 array (neighbour table, CSR)
+
+
 def _check_resources(cfg: Config, est: dict) -> None:
     o, t_end = cfg.output, cfg.time.t_end
     dim, h_over_dx = (3 if cfg.case.dim == 3 else 2), cfg.solver.h_over_dx
@@ -360,6 +363,17 @@ def _check_resources(cfg: Config, est: dict) -> None:
                           f"t_end {t_end:g} / checkpoint_every {o.checkpoint_every:g} gives "
                           f"{est['checkpoints']} checkpoints; the limit is "
                           f"{_MAX_CHECKPOINTS}")
+    # the neighbour table and the PPE's CSR arrays hold (particles + ghosts) x (slots + 1)
+    # entries, indexed with int32 (Taichi's indices, the CSR row pointers): beyond 2^31 - 1
+    # they would wrap, whatever the memory of the machine
+    entries = (est["particles"] + est["ghost_capacity"]) * (est["neighbour_slots"] + 1)
+    if entries > INT32_MAX:
+        key = "solver.neighbour_capacity" if cfg.solver.neighbour_capacity else "resolution.nx"
+        raise ConfigError(key, f"{est['particles']} particles (and {est['ghost_capacity']} "
+                               f"ghosts) x {est['neighbour_slots'] + 1} neighbour slots are "
+                               f"{entries:.3g} table entries, more than the 2^31 - 1 that "
+                               f"32-bit indices reach: lower resolution.nx (or "
+                               f"solver.neighbour_capacity / h_over_dx)")
     have = _physical_memory()
     need = est["memory_bytes"]
     if need > have:

@@ -62,6 +62,10 @@ def build_grid(x: _f64_1, y: _f64_1, phase: _i32_1, val: _f64_1, n: ti.i32,
     """
     for c in range(ncx * ncy):
         count[c] = 0
+    # serial: a parallel atomic_add hands out the slots in the threads' order, which
+    # varies from call to call (on a GPU always), and with it the order of every pixel's
+    # Shepard sum; in particle order a frame is the same bits every time (~0.1 ms)
+    ti.loop_config(serialize=True)
     for i in range(n):
         c = _cell_of(y[i], ch, ncy) * ncx + _cell_of(x[i], cw, ncx)
         slot[i] = ti.atomic_add(count[c], 1)

@@ -27,6 +27,7 @@ import itertools
 
 import taichi as ti
 
+from .neighbours import NeighbourOverflow
 from .particles import ParticleState
 
 
@@ -159,6 +160,10 @@ def rebuild(st: ParticleState, reach: float, periodic: bool) -> int:
     """All ghosts of the box ``st.box`` (ParticleState.set_box)."""
     count = make_ghosts(st, reach, int(periodic))
     if count < 0:
-        raise RuntimeError(f"ghost capacity {st.ghost_cap} exceeded: the fluid is compressed "
-                           "against a wall far beyond its initial spacing")
+        # the run stops as for a neighbour overflow (diverged, with its checkpoint), not
+        # as a bug; the capacity is sized from the case (config.bounds.ghost_capacity)
+        raise NeighbourOverflow(f"more than the {st.ghost_cap} wall ghosts the case is sized "
+                                f"for: the fluid is compressed against a wall far beyond its "
+                                f"initial spacing (a smaller solver.cfl or a larger "
+                                f"resolution.nx)")
     return count

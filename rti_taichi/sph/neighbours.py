@@ -170,5 +170,6 @@ class NeighbourGrid:
         if worst > self.st.nbr_cap:
             raise NeighbourOverflow(
                 f"a particle has {worst} neighbours, more than the table's capacity "
-                f"{self.st.nbr_cap}; raise solver.neighbour_capacity")
+                f"{self.st.nbr_cap}: the fluid is compressed far beyond its spacing here; "
+                f"set solver.neighbour_capacity to at least {worst} to go on")
         return worst
