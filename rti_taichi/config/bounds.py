@@ -363,14 +363,14 @@ def _check_resources(cfg: Config, est: dict) -> None:
                           f"t_end {t_end:g} / checkpoint_every {o.checkpoint_every:g} gives "
                           f"{est['checkpoints']} checkpoints; the limit is "
                           f"{_MAX_CHECKPOINTS}")
-    # the neighbour table and the PPE's CSR arrays hold (particles + ghosts) x (slots + 1)
-    # entries, indexed with int32 (Taichi's indices, the CSR row pointers): beyond 2^31 - 1
-    # they would wrap, whatever the memory of the machine
-    entries = (est["particles"] + est["ghost_capacity"]) * (est["neighbour_slots"] + 1)
+    # the neighbour table and the PPE's CSR arrays hold a row of slots + 1 entries for
+    # every fluid particle (ghosts have none), indexed with int32 (Taichi's indices, the
+    # CSR row pointers): beyond 2^31 - 1 they would wrap, whatever the machine's memory
+    entries = est["particles"] * (est["neighbour_slots"] + 1)
     if entries > INT32_MAX:
         key = "solver.neighbour_capacity" if cfg.solver.neighbour_capacity else "resolution.nx"
-        raise ConfigError(key, f"{est['particles']} particles (and {est['ghost_capacity']} "
-                               f"ghosts) x {est['neighbour_slots'] + 1} neighbour slots are "
+        raise ConfigError(key, f"{est['particles']} particles x "
+                               f"{est['neighbour_slots'] + 1} neighbour slots are "
                                f"{entries:.3g} table entries, more than the 2^31 - 1 that "
                                f"32-bit indices reach: lower resolution.nx (or "
                                f"solver.neighbour_capacity / h_over_dx)")
