@@ -401,3 +401,13 @@ def test_members_stop_when_the_sweep_is_killed(tmp_path):
         time.sleep(0.2)
     assert in_use(member) is None, "the member ran on after its sweep was killed"
     assert json.loads((member / "summary.json").read_text())["status"] == "interrupted"
+
+
+def test_without_dask_nothing_is_written(tmp_path, monkeypatch):
+    from rti_taichi.app.sweep import execute
+    from rti_taichi.app.sweep.members import SweepError
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)    # import fails
+    sw = load_sweep(write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER))
+    with pytest.raises(SweepError, match="needs dask.distributed"):
+        execute(sw, engine="dask")
+    assert not (tmp_path / "out").exists()

@@ -26,6 +26,7 @@ from ..processes import die_with_parent
 from .members import SUCCESS, Sweep, SweepError, _read_json, config_name, member_state
 from .table import MemberInfo, write_plot, write_table
 
+NO_DASK = "--engine dask needs dask.distributed: pip install 'rti-taichi[cluster]'"
 _children: set = set()
 _children_lock = threading.Lock()
 _stop = threading.Event()
@@ -267,8 +268,7 @@ def run_dask(specs: list[dict], workers: int, scheduler: str | None,
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise SweepError("--engine dask needs dask.distributed: pip install "
-                         "'rti-taichi[cluster]'") from None
+        raise SweepError(NO_DASK) from None
     cluster = None
     try:
         if scheduler:
@@ -319,6 +319,11 @@ def _check_options(engine, workers, scheduler, threads_per_run) -> None:
         raise SweepError(f"--workers must be >= 1, got {workers}")
     if threads_per_run is not None and threads_per_run < 1:
         raise SweepError(f"--threads-per-run must be >= 1, got {threads_per_run}")
+    if engine == "dask":
+        try:                 # before the sweep folder is touched (run_dask imports it too)
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise SweepError(NO_DASK) from None
 
 
 def _prepare(sw: Sweep) -> tuple[Path, Path, list[MemberInfo], object]:
