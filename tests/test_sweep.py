@@ -411,3 +411,17 @@ def test_without_dask_nothing_is_written(tmp_path, monkeypatch):
     with pytest.raises(SweepError, match="needs dask.distributed"):
         execute(sw, engine="dask")
     assert not (tmp_path / "out").exists()
+
+
+def test_members_that_are_the_same_run_are_refused(tmp_path):
+    """'1e2' is a YAML 1.1 string that the configuration coerces to 100: before, bond=1e2
+    and bond=100 ran the same run twice; so did a members: entry repeating a grid point."""
+    from rti_taichi.app.sweep.members import SweepError
+    spec = tmp_path / "s.yaml"
+    base = dict(TINY_BASE, output=dict(TINY_BASE["output"], dir=str(tmp_path / "out")))
+    spec.write_text(yaml.safe_dump({"base": base}) + "grid:\n  case.bond: [1e2, 100]\n")
+    with pytest.raises(SweepError, match="bond=1e2 and bond=100 are the same run"):
+        load_sweep(spec)
+    with pytest.raises(SweepError, match="are the same run"):
+        load_sweep(write_sweep(tmp_path / "t.yaml", tmp_path / "out", grid={"case.bond": [50]},
+                               members=[{"case.bond": 50}]))

@@ -303,8 +303,29 @@ def load_sweep(path, output_dir=None) -> Sweep:
                              f"characters, more than {MAX_MEMBER_NAME}; use shorter values")
         if m.run_dir.parent != folder or m.name in (".", ".."):
             raise SweepError(f"{where}: member name {m.name!r:.60} is not a plain name")
-    return Sweep(path=path, name=name, folder=folder, base=base, keys=keys,
-                 members=members, text=text)
+    sw = Sweep(path=path, name=name, folder=folder, base=base, keys=keys,
+               members=members, text=text)
+    _refuse_same_runs(where, sw)
+    return sw
+
+
+def _refuse_same_runs(where: str, sw: Sweep) -> None:
+    """SweepError if two members resolve to one configuration (their names aside): a
+    grid's ``1e2`` (a YAML string, coerced to 100) beside 100, or a ``members:`` entry
+    that repeats a grid point, would run the same, deterministic, run twice.  A member
+    whose configuration is invalid is left to fail on its own."""
+    seen: dict[str, str] = {}
+    for m in sw.members:
+        try:
+            resolved = sw.member_config(m).to_dict()
+        except ConfigError:
+            continue
+        resolved.pop("name", None)
+        key = json.dumps(resolved, sort_keys=True, default=str)
+        if key in seen:
+            raise SweepError(f"{where}: members {seen[key]} and {m.name} are the same run "
+                             f"(the same configuration once resolved); give each once")
+        seen[key] = m.name
 
 
 # --------------------------------------------------------------- member state
