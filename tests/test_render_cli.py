@@ -104,6 +104,19 @@ def test_figure_stages_writes_png_and_pdf(run_dir, tmp_path):
     res = rti(*again, "--out", str(mine), "--overwrite")
     assert res.returncode == 0, res.stderr
     assert iio.imread(mine).ndim == 3
+    # a user's PDF of the name: refused before the PNG is written (it was written first)
+    (tmp_path / "fig" / "both.pdf").write_bytes(b"the user's document")
+    res = rti(*again, "--out", str(tmp_path / "fig" / "both.png"))
+    assert res.returncode == 2 and not (tmp_path / "fig" / "both.png").exists()
+    # a run's own frame is never a figure's target, --overwrite or not (it replaced it)
+    frame = sorted((run_dir / "frames").glob("frame_*.png"))[3]
+    before = frame.read_bytes()
+    for extra in ((), ("--overwrite",)):
+        res = rti(*again, "--out", str(frame), *extra)
+        assert res.returncode == 2 and "write figures elsewhere" in res.stderr, res.stderr
+        res = rti(*again, "--out", str(run_dir / "figs" / "x.png"), *extra)
+        assert res.returncode == 2 and not (run_dir / "figs").exists()
+    assert frame.read_bytes() == before
 
 
 def test_vorticity_estimate_solid_body_rotation():

@@ -52,6 +52,18 @@ def test_convergence_tiny(tmp_path):
                 "--out", str(out))
     assert again.returncode == 0
     assert "2 already complete, 0 to run" in again.stdout
+    # re-run with another option: the members are refused (conflict), and their old
+    # runs' tips are not this configuration's (before: reported under the new one)
+    other = rti("study", "convergence", "--resolutions", "16,20", "--t-end", "0.3",
+                "--out", str(out), "--set", "solver.cfl=0.5")
+    assert other.returncode == 1
+    num = study_json(out)
+    assert num["claim"]["max_difference_per_pair"] == [None]
+    assert num["claim"]["decreasing"] is None
+    assert all(v is None for r in num["tips"] for k, v in r.items()
+               if k.startswith("y_")), num["tips"]
+    report = (out / "report.md").read_text()
+    assert "nothing is said about the trend" in report and "decreases" not in report
 
 
 def test_density_ratio_tiny(tmp_path):

@@ -460,20 +460,36 @@ def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), 
     fig.tight_layout(pad=0.4, h_pad=0.6, w_pad=0.4)
     if dpi is None:
         dpi = int(min(max(iw / pw, 100), 300))
-    if not stem.parent.exists():
-        # a new folder is this program's (marked): its figures are then replaced by the
-        # next run of this command, while a file of the user's next to them never is
-        stem.parent.mkdir(parents=True)
-        write_marker(stem.parent, kind="figures")
-    written = []
+    targets = [stem.with_name(stem.name + ext) for ext in (".png", ".pdf")]
     try:
-        for ext in (".png", ".pdf"):
-            written.append(output.save_figure(fig, stem.with_name(stem.name + ext),
-                                              replace_foreign=overwrite, dpi=dpi))
+        _check_targets(targets, overwrite)      # both, before either or a folder is written
+        if not stem.parent.exists():
+            # a new folder is this program's (marked): its figures are then replaced by
+            # the next run of this command, while a file of the user's next to them never is
+            stem.parent.mkdir(parents=True)
+            write_marker(stem.parent, kind="figures")
+        written = [output.save_figure(fig, path, replace_foreign=overwrite, dpi=dpi)
+                   for path in targets]
     finally:
         plt.close(fig)
     log(f"wrote {written[0]} and {written[1]} ({nc} run(s) x {nr} instant(s))")
     return written
+
+
+def _check_targets(paths, overwrite: bool) -> None:
+    """DataError for a figure path inside a run, study or sweep folder of this program
+    (its frames and figures are that folder's: --overwrite does not make them the
+    figure's), or, without ``overwrite``, for an existing file this program may not
+    replace."""
+    from ..io.runfolder import read_marker
+
+    for path in paths:
+        root = output.owning_run_folder(path)
+        if root is not None and read_marker(root, "figures") is None:
+            raise output.DataError(f"{path} is inside {root}, a folder of rti-taichi's run, "
+                                   f"study or sweep outputs; write figures elsewhere")
+        if not overwrite:
+            output.refuse_foreign(path)
 
 
 # ------------------------------------------------------------------------------- CLI

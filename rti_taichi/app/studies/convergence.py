@@ -145,11 +145,21 @@ def tip_differences(data, times, tips, early) -> tuple[list[dict], list[dict]]:
     return diff_rows, pair_max
 
 
+# an observed order below this (first order is the scheme's least) does not show
+# convergence: differences shrink with the steps in h alone
+MIN_ORDER = 1.0
+
+
 def claim(data: list[MemberData], pair_max: list[dict], early: list[float]) -> dict:
     """The convergence claim: the interface tips' largest change per pair over ``early``,
     whether it decreases with refinement, and the observed order of the last three."""
-    vals = [max(m["d_y_spike_interface"], m["d_y_bubble_interface"]) for m in pair_max]
-    decreasing = all(b < a for a, b in zip(vals, vals[1:])) if len(vals) > 1 else None
+    # a pair with a missing tip has no largest change (max(nan, x) would depend on the
+    # order), and then nothing is said about the trend
+    vals = [max(m["d_y_spike_interface"], m["d_y_bubble_interface"])
+            if math.isfinite(m["d_y_spike_interface"]) and math.isfinite(m["d_y_bubble_interface"])
+            else math.nan for m in pair_max]
+    decreasing = (all(b < a for a, b in zip(vals, vals[1:]))
+                  if len(vals) > 1 and all(math.isfinite(v) for v in vals) else None)
     order = math.nan
     if len(data) >= 3 and len(vals) >= 2:
         hs = [1.0 / md.cfg.resolution.nx for md in data[-3:]]
@@ -281,12 +291,20 @@ def convergence_sentence(cl: dict, early: list[float]) -> str:
     parts = [f"{p}: {fmt(v, 3)} m" for p, v in zip(cl["pairs"], cl["max_difference_per_pair"])]
     s = (f"Largest change of an interface tip (spike or bubble) between successive "
          f"resolutions over t* = {', '.join(f'{t:g}' for t in early)}: " + "; ".join(parts) + ".")
+    order = cl["observed_order"]
     if cl["decreasing"] is True:
         s += " The change decreases with refinement"
-        s += (f" (observed order {cl['observed_order']:.2f} from the last three resolutions)."
-              if math.isfinite(cl["observed_order"]) else ".")
+        s += (f" (observed order {order:.2f} from the last three resolutions)."
+              if math.isfinite(order) else ".")
+        if math.isfinite(order) and order < MIN_ORDER:
+            # the differences shrink with the steps in h alone when the order is ~0
+            s += (f" An order below {MIN_ORDER:g} is no evidence of convergence: the steps "
+                  f"between the resolutions shrink too.")
     elif cl["decreasing"] is False:
         s += " The change does **not** decrease with refinement."
+    elif not all(math.isfinite(v) for v in cl["max_difference_per_pair"]):
+        s += (" A member's tips are missing (not run, or not this configuration's run), "
+              "so nothing is said about the trend.")
     return s
 
 

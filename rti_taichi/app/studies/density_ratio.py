@@ -129,6 +129,8 @@ def last_state(md: MemberData) -> tuple[dict | None, str]:
     data, whichever is later (a snapshot wins a tie: full precision)."""
     from ..figures import framedata_files, read_state, snapshot_files, t_star_of
 
+    if md.blocked:
+        return None, ""
     cands = [(t_star_of(f), 1, f) for f in snapshot_files(md.run_dir)]
     cands += [(t_star_of(f), 0, f) for f in framedata_files(md.run_dir)]
     if not cands:

@@ -202,7 +202,7 @@ def _sections(st, mds, cmps, fig, pcs) -> list[str]:
     table = "/".join(Path(_HE1999_CSV).parts[-4:])
     sec = [f"Study folder `{st.folder}`; {REFERENCE}, as tabulated in `{table}` "
            f"({TABLE_SOURCE}; the table's y divided by its H = {HE_H:g} m).",
-           status_note(mds[-1:]),
+           status_note(mds),
            "## Parameters\n\n" + parameter_table(
                st.base_cfg, "nothing (one run)" if len(mds) == 1 else
                "resolution.nx = " + ", ".join(str(m.cfg.resolution.nx) for m in mds)),

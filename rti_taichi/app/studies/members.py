@@ -42,6 +42,12 @@ class MemberData:
     def status(self) -> str:
         return self.summary.get("status", "missing") if self.summary else "missing"
 
+    @property
+    def blocked(self) -> bool:
+        """Its folder holds a run of another configuration: nothing in it is this
+        member's (its snapshots, interfaces and frames included)."""
+        return self.status == "conflict"
+
     def column(self, key: str) -> np.ndarray:
         return np.array([float(r[key]) for r in self.rows]) if self.rows else np.zeros(0)
 
@@ -104,6 +110,8 @@ def members_json(st: StudyRun, data: list[MemberData]) -> list[dict]:
 # ============================================================ tips and interfaces
 def particle_tips(md: MemberData, t: float) -> tuple[float, float]:
     """(y_spike, y_bubble) of the particles at t*: the diagnostics row, else the snapshot."""
+    if md.blocked:
+        return math.nan, math.nan
     r = md.row_at(t)
     if r is not None:
         return float(r["y_spike"]), float(r["y_bubble"])
@@ -116,6 +124,8 @@ def particle_tips(md: MemberData, t: float) -> tuple[float, float]:
 
 
 def interface_at(md: MemberData, t: float):
+    if md.blocked:
+        return None
     return interface.load_or_extract(md.run_dir, t, md.cfg)
 
 

@@ -210,7 +210,7 @@ def build(kind: str, folder, base_path, base_overrides: list[str],
 
 
 def _threads(threads: int | None) -> int | None:
-    if threads:
+    if threads is not None:      # 0 and negatives go on to the sweep's one-line refusal
         return int(threads)
     from ...sph.runtime import threads_from_env
     return threads_from_env()
