@@ -78,6 +78,12 @@ def test_render_reproduces_every_frame(run_dir):
     assert res.returncode == 2 and "rti-taichi: error:" in res.stderr
     res = rti("render", str(run_dir / "missing"))
     assert res.returncode == 2 and "not found" in res.stderr
+    # a re-render folder of one run is not replaced by another run's (it was, silently)
+    (run_dir / "vort" / "rerender.json").write_text(json.dumps({"run_dir": "/elsewhere/run"}))
+    from rti_taichi.io import output as _output
+    _output.record(run_dir / "vort" / "rerender.json")
+    res = rti("render", str(run_dir), "--out", str(run_dir / "vort"))
+    assert res.returncode == 2 and "holds a re-render of another run" in res.stderr
 
 
 def test_figure_stages_writes_png_and_pdf(run_dir, tmp_path):

@@ -33,6 +33,7 @@ Nothing here changes the physics data: the run folder is only read.
 """
 from __future__ import annotations
 
+import json
 import math
 import re
 import sys
@@ -305,6 +306,16 @@ def rerender_run(run_dir, field: str | None = None, image_height: int | None = N
             and read_marker(out, kind="rerender") is None:
         raise RunDataError(f"--out {out} exists and is not an earlier re-render (no "
                            f"rerender.json); choose another folder")
+    if not fresh and (out / "rerender.json").is_file():
+        # an earlier re-render of another run: replacing it would lose that run's frames
+        try:
+            earlier = json.loads(output.read_text(out / "rerender.json", "rerender record"))
+        except ValueError:
+            earlier = {}
+        other = earlier.get("run_dir") if isinstance(earlier, dict) else None
+        if other and Path(other).resolve() != run_dir.resolve():
+            raise RunDataError(f"--out {out} holds a re-render of another run ({other}); "
+                               f"choose another folder")
     t0 = time.perf_counter()
     vr = tuple(value_range) if value_range is not None else None
     # every frame is read once before anything is written, so that a damaged file (or
