@@ -169,3 +169,16 @@ def test_stage_rule_and_helpers():
     h = [1 / 60, 1 / 100, 1 / 200]
     y = [1 + hh ** 2 for hh in h]
     assert observed_order([abs(y[1] - y[0]), abs(y[2] - y[1])], h) == pytest.approx(2.0, rel=1e-6)
+
+
+def test_dry_run_refuses_what_the_run_refuses(tmp_path):
+    """A folder that is not a study's: the dry run said 'fresh' for every member, the
+    run then refused the folder."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine\n")
+    res = rti("study", "convergence", "--resolutions", "16,20", "--out", str(mine), "--dry-run")
+    assert res.returncode == 2 and "was not created by an rti-taichi sweep" in res.stderr
+    empty = tmp_path / "new"
+    res = rti("study", "convergence", "--resolutions", "16,20", "--out", str(empty), "--dry-run")
+    assert res.returncode == 0 and not empty.exists()        # a dry run creates nothing

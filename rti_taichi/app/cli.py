@@ -248,11 +248,12 @@ def _add_sweep(sub):
 
 
 def cmd_sweep(args) -> int:
-    from ..io.runfolder import in_use
+    from ..io.runfolder import in_use, prepare_sweep_folder
     from .sweep import load_sweep, member_state, execute
 
     sw = load_sweep(args.sweep, output_dir=args.output)
     if args.dry_run:
+        prepare_sweep_folder(sw.folder, check_only=True)   # what the real run would refuse
         for m in sw.members:
             try:
                 expected = sw.member_config(m).to_dict()

@@ -315,10 +315,11 @@ def resolve(run_dir) -> Path:
     return Path(os.path.realpath(expand(run_dir)))
 
 
-def prepare_sweep_folder(folder) -> Path:
+def prepare_sweep_folder(folder, check_only: bool = False) -> Path:
     """A sweep's folder: new, empty, or marked as a sweep folder of this program (whose
     sweep.yaml, base.yaml and sweep.csv a re-run rewrites); anything else is refused,
-    since those names are common.  Returns the folder, resolved."""
+    since those names are common.  Returns the folder, resolved; ``check_only`` (a dry
+    run) creates nothing."""
     given = expand(folder)
     real = resolve(given)
     refuse_dangerous(real, "sweep folder")
@@ -329,6 +330,7 @@ def prepare_sweep_folder(folder) -> Path:
             raise RunFolderError(f"sweep folder {given} exists and was not created by an "
                                  f"rti-taichi sweep (no {MARKER}); choose another folder")
         return real
-    real.mkdir(parents=True, exist_ok=True)
-    write_marker(real, "sweep")
+    if not check_only:
+        real.mkdir(parents=True, exist_ok=True)
+        write_marker(real, "sweep")
     return real

@@ -101,8 +101,14 @@ def case_summary(name: str, line: Callable[["object"], str], fallback: str) -> s
 
 
 def source_name(path: Path) -> str:
-    """How a report names a packaged case file: as its link in ``configs/``."""
-    return f"configs/{Path(path).name}"
+    """How a report names a packaged case file: by its case name, which works wherever
+    the package is installed (``rti-taichi run NAME``), and its link in a checkout's
+    ``configs/``."""
+    from ...config import packaged
+
+    stem = Path(path).stem
+    name = stem[len(packaged._PREFIX):] if stem.startswith(packaged._PREFIX) else stem
+    return f"case {name} (configs/{Path(path).name} in a checkout)"
 
 
 def differences(base: dict, other: dict) -> dict:
@@ -230,8 +236,10 @@ def run_members(st: StudyRun, workers: int = 1, threads: int | None = None,
 
 
 def dry_run(st: StudyRun, log=print, peer_plan=None) -> int:
+    from ...io.runfolder import prepare_sweep_folder
     from ..sweep import member_state
 
+    prepare_sweep_folder(st.folder, check_only=True)   # what the real run would refuse
     for m in st.members:
         state, why = member_state(m.run_dir, st.configs[m.name].to_dict())
         log(f"{m.name:<24s} {state:<8s} {m.run_dir}  ({st.sources.get(m.name, '')})")
