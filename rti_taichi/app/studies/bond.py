@@ -80,7 +80,8 @@ def add_arguments(s) -> None:
     s.add_argument("--bonds", default=text, metavar="B,B,...",
                    help=f"Bond numbers, inf = no surface tension (default {text})")
     s.add_argument("--amplitude", type=float, metavar="A",
-                   help="initial amplitude in m (= units of H; default the case file's; "
+                   help="initial amplitude in m (case.interface.amplitude; in units of H "
+                        "only for the 1 m wide case files; default the case file's; "
                         "smaller for a cleaner linear stage)")
 
 
