@@ -16,14 +16,17 @@ _FOLDER = "cases"
 _PREFIX = "rti_"
 
 
+def case_name(file_name: str) -> str:
+    """The case name of a case file name (``rti_bo100_r2.yaml`` -> ``bo100_r2``); a name
+    is returned as it is."""
+    key = file_name[: -len(".yaml")] if file_name.endswith(".yaml") else file_name
+    return key[len(_PREFIX):] if key.startswith(_PREFIX) else key
+
+
 def _files() -> dict[str, object]:
     """Case name -> the packaged file (an importlib Traversable)."""
     folder = resources.files(_PACKAGE).joinpath(_FOLDER)
-    out = {}
-    for f in folder.iterdir():
-        if f.name.endswith(".yaml"):
-            stem = f.name[: -len(".yaml")]
-            out[stem[len(_PREFIX):] if stem.startswith(_PREFIX) else stem] = f
+    out = {case_name(f.name): f for f in folder.iterdir() if f.name.endswith(".yaml")}
     return dict(sorted(out.items()))
 
 
@@ -34,10 +37,7 @@ def names() -> list[str]:
 def path(name: str) -> Path:
     """The packaged case file of ``name`` (a case name or a file name such as
     ``rti_bo100_r2.yaml``) as a file-system path; KeyError if there is none."""
-    files = _files()
-    key = name[: -len(".yaml")] if name.endswith(".yaml") else name
-    key = key[len(_PREFIX):] if key.startswith(_PREFIX) else key
-    f = files[key]
+    f = _files()[case_name(name)]
     # a wheel installs real files; as_file() would copy a zipped one out
     return Path(str(f))
 

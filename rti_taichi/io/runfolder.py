@@ -231,6 +231,12 @@ _KIND_NAMES = {"run": "a run folder", "peer": "a grid solver's (peer) folder",
                "rerender": "a rerender folder", "figures": "a figures folder"}
 
 
+def _marked_kind(folder: Path, but: str) -> str | None:
+    """The kind of this program's marker in ``folder`` if it is not ``but``, else None."""
+    return next((k for k in _KIND_NAMES if k != but and read_marker(folder, k) is not None),
+                None)
+
+
 def _listed(names: list[str]) -> str:
     more = f" and {len(names) - MAX_LISTED} more" if len(names) > MAX_LISTED else ""
     return ", ".join(names[:MAX_LISTED]) + more
@@ -242,8 +248,7 @@ def require_run_folder(folder: Path, given, prefix: str = "", hint: str = "") ->
     if not folder.is_dir():
         raise RunFolderError(f"{prefix}{given} not found or not a folder{hint}")
     if read_marker(folder) is None:
-        other = next((k for k in ("peer", "sweep", "compare", "rerender", "figures")
-                      if read_marker(folder, k) is not None), None)
+        other = _marked_kind(folder, but="run")
         what = (f"a {other} folder of rti-taichi, not a run folder" if other else
                 f"not a run folder of rti-taichi (no {MARKER})")
         raise RunFolderError(f"{prefix}{given} is {what}{hint}")
@@ -281,9 +286,7 @@ def prepare_folder(run_dir, overwrite: bool, resume: bool, kind: str = "run"):
             raise RunFolderError(f"output folder {given} exists; pass --overwrite to "
                                  f"replace it or --resume to continue it")
         if read_marker(folder, kind) is None:
-            other = next((k for k in ("run", "peer", "sweep", "compare", "rerender",
-                                      "figures") if k != kind
-                          and read_marker(folder, k) is not None), None)
+            other = _marked_kind(folder, but=kind)
             if other is not None:
                 raise RunFolderError(f"--overwrite: {given} is {_KIND_NAMES[other]} of "
                                      f"rti-taichi, not {_KIND_NAMES[kind]}; refusing to "

@@ -143,17 +143,13 @@ def _adopt_earlier_peer_folder(folder: Path) -> None:
     """Earlier releases marked a peer folder as a run folder: one whose summary.json
     says Gerris wrote it is marked as the peer folder it is, so that --overwrite may
     replace it (an SPH run, or a folder without that summary, is left as it is)."""
-    import json
     from ...io.runfolder import read_marker, write_marker
+    from ..sweep.members import _read_json
 
     if read_marker(folder, "run") is None:
         return
-    try:
-        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return
-    if isinstance(summary, dict) and summary.get("solver") == "gerris" \
-            and not (folder / "checkpoints").exists():
+    summary = _read_json(folder / "summary.json") or {}
+    if summary.get("solver") == "gerris" and not (folder / "checkpoints").exists():
         write_marker(folder, "peer")
 
 

@@ -104,11 +104,9 @@ def source_name(path: Path) -> str:
     """How a report names a packaged case file: by its case name, which works wherever
     the package is installed (``rti-taichi run NAME``), and its link in a checkout's
     ``configs/``."""
-    from ...config import packaged
+    from ...config.packaged import case_name
 
-    stem = Path(path).stem
-    name = stem[len(packaged._PREFIX):] if stem.startswith(packaged._PREFIX) else stem
-    return f"case {name} (configs/{Path(path).name} in a checkout)"
+    return f"case {case_name(Path(path).name)} (configs/{Path(path).name} in a checkout)"
 
 
 def differences(base: dict, other: dict) -> dict:
