@@ -77,6 +77,31 @@ def test_hydrostatic_column_is_monotone():
     assert len(np.unique(idx)) >= rd.n_levels - 2
 
 
+@pytest.mark.parametrize("height", [120, 97])
+def test_field_equals_its_numpy_twin(height):
+    """The rasteriser's Shepard field, phase field and mask are raster.shepard_field_twin's
+    (the sums in another order: to rounding), on a jittered two-phase lattice whose
+    right half ends short of the top (empty pixels) and at odd and even box sizes."""
+    from rti_taichi.render.raster import shepard_field_twin
+
+    dx = 0.08
+    x, y = _lattice(dx)
+    rng = np.random.default_rng(5)
+    x = np.clip(x + 0.2 * dx * rng.standard_normal(x.size), 0.0, W)
+    y = np.clip(y + 0.2 * dx * rng.standard_normal(y.size), 0.0, HBOX)
+    keep = ~((x > 0.5) & (y > 1.6))
+    x, y = x[keep], y[keep]
+    phase = (y > 1.0 + 0.1 * np.cos(2 * np.pi * x)).astype(np.int32)
+    values = np.sin(3 * x) + y ** 2
+    rd = Renderer(W, HBOX, dx=dx, h=1.3 * dx, image_height=height, value_range=(0.0, 5.0))
+    rd.render_box(x, y, phase, values)
+    field, pfield, mask = shepard_field_twin(x, y, phase, values, rd)
+    np.testing.assert_array_equal(rd.mask, mask)
+    assert 0.05 < (mask == 0).mean() < 0.6          # empty pixels and the left half
+    np.testing.assert_allclose(rd.field, field, rtol=0, atol=1e-12 * np.abs(values).max())
+    np.testing.assert_allclose(rd.phase_field, pfield, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("height", [720, 481, 200])
 def test_image_dims_even_and_configured_height(height):
     dx = 0.05

@@ -44,6 +44,11 @@ def test_convergence_tiny(tmp_path):
     assert num["resolutions"] == [16, 20] and num["times"] == [0.3]
     assert num["claim"]["measure"].startswith("interface")
     assert all(math.isfinite(v) for v in num["claim"]["max_difference_per_pair"])
+    # every t_star of the per-time rows is a number; the maxima are apart, per pair
+    assert [r["t_star"] for r in num["differences"]] == [0.3]
+    (mx,) = num["max_differences"]
+    assert mx["pair"] == "16->20" and mx["max_over_t"] == 0.3
+    assert mx["d_y_spike_interface"] == num["differences"][0]["d_y_spike_interface"]
     report = (out / "report.md").read_text()
     assert "![interfaces](interfaces.png)" in report and "uses the interface tips" in report
     assert "| 16->20 |" in report

@@ -7,7 +7,8 @@ array passed through ``ti.types.ndarray()`` or a scalar, so both kernels are com
 once per process, whatever the particle count or the number of renderers.
 
 The field is a Shepard sum with the quintic spline of :mod:`rti_taichi.sph.twins`,
-interpolated linearly from :func:`kernel_table` (the un-normalised spline on q^2).
+interpolated linearly from :func:`kernel_table` (the un-normalised spline on q^2); its
+NumPy twin, :func:`shepard_field_twin`, is tested equal to it.
 
 Thresholds (pixel-scale guards, not physics):
 
@@ -335,6 +336,58 @@ def render_box(xs: _f64_1, ys: _f64_1, ps: _f64_1, vs: _f64_1,
                                 lw_iso, lw_if, draw_iso, draw_iface)
             for q3 in ti.static(range(3)):
                 img[r, c, q3] = _to_u8(col[q3])
+
+
+def shepard_field_twin(x, y, phase, values, r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The NumPy twin of :func:`render_box`'s field (tested equal in
+    ``tests/test_render.py``): ``(field, phase_field, mask)`` over the box of renderer
+    ``r``, as its ``field``, ``phase_field`` and ``mask`` after a frame of the finite
+    particles (x, y in m; phase 0 light, else heavy; values the right field).
+
+    The same steps: the Shepard sums at the nodes (every second pixel of every second
+    row from the strip 2 px left of the half, and the last row and column), W linear in
+    q^2 from ``r._wtab``, summed over every particle (the kernel visits only the cells
+    within 3h; the table is 0 beyond, so the sums agree to rounding); between the nodes
+    the mean of the two or four nearest nodes' sums; the field defined where sum W >
+    ``r._wmin``.  O(nodes x particles): for tests, not frames."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    ps = (np.asarray(phase) != 0).astype(np.float64)
+    vs = np.asarray(values, np.float64)
+    bh, bw = r.box_shape
+    scale_x, scale_y = r._scale_x, r.scale
+    wtab = r._wtab
+    ntab = wtab.shape[0] - 2
+    q2s = ntab / (SUPPORT * SUPPORT * r.h * r.h)
+    c_half = min(max(int(np.ceil(0.5 * r.width * scale_x - 0.5)), 0), bw)
+    c_s0 = max(c_half - 2, 0)
+    rows = np.array(sorted(set(range(0, bh, 2)) | {bh - 1}))
+    cols = np.array(sorted(set(range(c_s0, bw, 2)) | {bw - 1}))
+    py = r.height - (rows + 0.5) / scale_y
+    px = (cols + 0.5) / scale_x
+    sums = np.zeros((3, bh, bw))
+    for a, yy in zip(rows, py):                     # one node row at a time
+        d2 = (x[None, :] - px[:, None]) ** 2 + (y[None, :] - yy) ** 2
+        t = np.minimum(d2 * q2s, float(ntab))
+        it = t.astype(np.int64)
+        w = wtab[it] + (t - it) * (wtab[it + 1] - wtab[it])
+        sums[:, a, cols] = w.sum(axis=1), w @ vs, w @ ps
+    node_r = np.zeros(bh, bool)
+    node_r[rows] = True
+    node_c = np.zeros(bw, bool)
+    node_c[cols] = True
+    full = sums.copy()
+    for rr in range(bh):
+        for cc in range(c_s0, bw):
+            if node_r[rr] and node_c[cc]:
+                continue
+            rs = [rr] if node_r[rr] else [rr - 1, rr + 1]
+            cs = [cc] if node_c[cc] else [cc - 1, cc + 1]
+            full[:, rr, cc] = sums[:, rs][:, :, cs].sum(axis=(1, 2)) / (len(rs) * len(cs))
+    sw, sf, sp = full
+    mask = np.zeros((bh, bw), np.int32)
+    mask[:, c_s0:] = sw[:, c_s0:] > r._wmin
+    safe = np.where(mask == 1, sw, 1.0)
+    return (np.where(mask == 1, sf / safe, 0.0), np.where(mask == 1, sp / safe, 0.0), mask)
 
 
 def kernel_table(n: int) -> np.ndarray:

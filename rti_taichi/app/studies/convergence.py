@@ -218,7 +218,14 @@ def report(st: StudyRun, log=print) -> Path:
     if pc:
         sec.append(peer_section(st.peer, pc))
     numbers = {"study": NAME, "resolutions": [md.cfg.resolution.nx for md in data],
-               "times": times, "tips": tip_rows, "differences": diff_rows, "claim": cl,
+               "times": times, "tips": tip_rows,
+               # the per-time rows (t_star a number) and, apart, each pair's maxima over
+               # t* <= max_over_t (the CSV's closing "max t*<=..." rows)
+               "differences": [r for r in diff_rows if not isinstance(r["t_star"], str)],
+               "max_differences": [{"pair": m["pair"], "max_over_t": max(early),
+                                    **{k: v for k, v in m.items()
+                                       if k not in ("pair", "t_star")}} for m in pair_max],
+               "claim": cl,
                "members": members_json(st, data), "wall_s": st.wall_s,
                "peer": {**st.peer.record(), **pc} if pc else None}
     c = st.base_cfg.case
