@@ -26,7 +26,7 @@ def test_manufactured_pressure_is_recovered():
     st, dt = sim.st, 0.01
     x = st.fluid("x")
     set_vector(st.vstar, dt * _grad_p_exact(x[:, 0], x[:, 1]), st.cap)
-    boundary.fill_ghost_velocity_div(st, st.vstar)
+    boundary.fill_ghost_vstar(st)
     p, info = sim.ppe.solve(sim.h, dt, np.zeros(st.n_fluid))
     assert info.converged and info.residual < sim.cfg.solver.ppe_tol
     pe = _p_exact(x[:, 0], x[:, 1])
@@ -39,7 +39,7 @@ def test_manufactured_pressure_is_recovered():
     boundary.fill_ghost_pressure(st, dt)
     div_before = np.abs(st.fluid("div")).max()
     project_velocity(st, 0, sim.h, dt)
-    boundary.fill_ghost_velocity_div(st, st.v)
+    boundary.fill_ghost_velocity_reflected(st, st.v)
     operators.divergence_field(st, st.v, st.div, sim.h)
     div_after = np.abs(st.fluid("div"))
     reach = 3 * sim.h
@@ -56,6 +56,40 @@ def test_manufactured_pressure_is_recovered():
     assert div_after.max() < 0.25 * div_before
 
 
+def _projected_cellular_flow(nx: int) -> float:
+    """max |v^{n+1} - v| / max |v| after one projection of the cellular flow
+    psi = sin(pi x) sin(pi y / 2) on the 1 x 2 box (divergence-free, v . n = 0 on every
+    wall, slip along them) as both v^n and v* (no increment)."""
+    sim = make_sim(f"resolution.nx={nx}", "case.density_ratio=1.0",
+                   "solver.density_relaxation=0")
+    sim.refresh_geometry()
+    st, dt = sim.st, 1e-3
+    x = st.fluid("x")
+    v = np.stack([0.5 * np.pi * np.sin(np.pi * x[:, 0]) * np.cos(0.5 * np.pi * x[:, 1]),
+                  -np.pi * np.cos(np.pi * x[:, 0]) * np.sin(0.5 * np.pi * x[:, 1])], axis=1)
+    set_vector(st.v, v, st.cap)
+    set_vector(st.vstar, v, st.cap)
+    boundary.fill_ghost_vstar(st)
+    p, info = sim.ppe.solve(sim.h, dt, np.zeros(st.n_fluid))
+    assert info.converged
+    sim.ppe.set_pressure(p)
+    boundary.fill_ghost_pressure(st, dt)
+    project_velocity(st, 0, sim.h, dt)
+    return float(np.abs(st.fluid("v") - v).max() / np.abs(v).max())
+
+
+def test_projection_keeps_a_divergence_free_flow_at_the_walls():
+    """A divergence-free flow with no normal velocity at the walls passes through the
+    projection unchanged to the operators' O(dx^2): measured 2.2e-6 and 5.7e-7 of max|v|
+    at 20 and 40 across.  With the Neumann offset on v* (not v* - v^n) and an even copy of
+    v^n in the ghosts, as before 2026-12-22, the particles next to the walls lost their
+    normal velocity: 3.2e-2 and 1.6e-2, first order."""
+    coarse, fine = _projected_cellular_flow(20), _projected_cellular_flow(40)
+    print(f"\ncellular flow, one projection: {coarse:.2e} (20 across), {fine:.2e} (40)")
+    assert coarse < 3.4e-6                # 1.5 x the measured 2.2e-6
+    assert coarse / fine > 3.0            # second order (3.9 measured)
+
+
 def test_amg_preconditioned_cg_reduces_residual_fast():
     """A fresh hierarchy reaches 1e-8 in a few tens of iterations (pyamg's SA + CG)."""
     sim = make_sim("case.kind=stratified", "resolution.nx=40")
@@ -63,7 +97,7 @@ def test_amg_preconditioned_cg_reduces_residual_fast():
     st, dt = sim.st, 0.01
     rng = np.random.default_rng(3)
     set_vector(st.vstar, rng.normal(size=(st.n_fluid, 2)) * 1e-3, st.cap)
-    boundary.fill_ghost_velocity_div(st, st.vstar)
+    boundary.fill_ghost_vstar(st)
     _, info = sim.ppe.solve(sim.h, dt, np.zeros(st.n_fluid))
     print(f"\nrandom v*: {info.iterations} iterations to {info.residual:.1e}")
     assert info.converged and info.iterations < 40

@@ -146,7 +146,7 @@ def test_manufactured_pressure_with_neumann_walls_in_3d():
     st, dt = sim.st, 0.01
     x = st.fluid("x")
     set_vector(st.vstar, dt * _grad_p_exact(*x.T), st.cap)
-    boundary.fill_ghost_velocity_div(st, st.vstar)
+    boundary.fill_ghost_vstar(st)
     p, info = sim.ppe.solve(sim.h, dt, np.zeros(st.n_fluid))
     assert info.converged and info.residual < sim.cfg.solver.ppe_tol
     pe = _p_exact(*x.T)

@@ -30,7 +30,7 @@ def test_a_landed_step_leaves_the_divergence_of_its_projection():
     x[:n] = r_star
     st.x.from_numpy(x)
     sim.refresh_geometry(interface=False)
-    boundary.fill_ghost_velocity_div(st, st.v)
+    boundary.fill_ghost_velocity_reflected(st, st.v)
     operators.divergence_field(st, st.v, st.div, sim.h)
     again = st.div.to_numpy()[:n]
     assert np.abs(ours).max() > 0          # a moving fluid: not a trivial zero
@@ -46,7 +46,7 @@ def test_between_outputs_the_divergence_is_taken_at_the_current_positions():
     ours = sim.divergence_after_projection().copy()
     st = sim.st
     sim.refresh_geometry(interface=False)
-    boundary.fill_ghost_velocity_div(st, st.v)
+    boundary.fill_ghost_velocity_reflected(st, st.v)
     operators.divergence_field(st, st.v, st.div, sim.h)
     np.testing.assert_array_equal(ours, st.div.to_numpy()[: st.n_fluid])
 

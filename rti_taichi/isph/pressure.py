@@ -60,6 +60,7 @@ import taichi as ti
 
 from ..linalg.amg import SPARSIFY_TOL, VCycle, smoothed_aggregation, sparsified
 from ..linalg.krylov import pcg
+from ..sph.boundary import neumann_offset
 from ..sph.kernel import kernel_f
 
 # A source that is uniform (e.g. the density term on a lattice at rest with g = 0)
@@ -129,8 +130,8 @@ def _assemble(st: ti.template(), at_step: ti.template(), h: ti.f64, dt: ti.f64, 
                     e = -vi / st.psi[j] * r * f
             col = st.src[j]
             if j >= n:
-                # ghost: p_g = p_src + rho_src v*_src . gdisp / dt
-                ghost_rhs += e * st.rho[col] * st.vstar[col].dot(st.gdisp[j]) / dt
+                # ghost: p_g = p_src + the Neumann offset, moved to the right-hand side
+                ghost_rhs += e * neumann_offset(st, j, dt)
             if col != i:
                 diag += e
                 slot = cnt

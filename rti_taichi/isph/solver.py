@@ -317,7 +317,7 @@ class Simulation:
             viscosity.intermediate_velocity(st, dt)
         else:
             self._substep_viscosity(dt, n_sub)
-        boundary.fill_ghost_velocity_div(st, st.vstar)
+        boundary.fill_ghost_vstar(st)
         self.timers.forces += time.perf_counter() - t0
         p, info = self.ppe.solve(h, dt, self.p, dt_relax)
         self.timers.ppe_assembly += info.t_assemble
@@ -389,8 +389,9 @@ class Simulation:
         return self.st.div.to_numpy()[: self.st.n_fluid]
 
     def _velocity_divergence(self) -> None:
-        """st.div = div v on the current geometry (its ghosts take v of their source)."""
-        boundary.fill_ghost_velocity_div(self.st, self.st.v)
+        """st.div = div v on the current geometry (its ghosts take R v of their source:
+        boundary's module docstring)."""
+        boundary.fill_ghost_velocity_reflected(self.st, self.st.v)
         operators.divergence_field(self.st, self.st.v, self.st.div, self.h)
 
     @property

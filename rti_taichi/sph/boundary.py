@@ -9,15 +9,25 @@ What a ghost carries depends on the operator that reads it (``refl`` records whi
 were reflected):
 
 * viscous stress, no slip:   v_g = 2 v_wall - v_src = -v_src
-* divergence of v* (PPE right-hand side and the div-error diagnostic): the ghost copies
-  its source's velocity (an even extension).  The wall-normal flux is then carried by
-  the Neumann condition below, not by the divergence, and a uniform v* (a fluid at rest
-  under gravity, v* = g dt) has exactly zero discrete divergence, walls and corners
-  included.  (An odd, no-slip extension here would see a jump of 2 v* across the wall
-  and put a spurious source into the PPE along every wall.)
-* pressure: the Neumann condition of eq. (19), grad p . n = (rho/dt) v* . n, integrated
-  across the mirror:  p_g = p_src + rho_src v*_src . (x_g - x_src) / dt.  At rest
-  v* = g dt and this is exactly the hydrostatic mirror, so walls hold a fluid at rest.
+* divergence of v* (PPE right-hand side): v*_g = R v^n_src + (v*_src - v^n_src), R the
+  mirror (the components along the reflected axes reversed).  The level-n velocity,
+  which has no normal component at the wall, is extended as a wall-normal field is: its
+  normal part odd (continuous through zero at the wall), its tangential part even; the
+  step's increment dt a* = v* - v^n is copied (even), so a uniform increment (a fluid
+  at rest under gravity, v* = g dt) has exactly zero discrete divergence, walls and
+  corners included.  (An odd, no-slip extension of v* would see a jump of 2 v* across
+  the wall and put a spurious source into the PPE along every wall; an even copy of
+  v^n reads a false divergence wherever the normal velocity changes towards the wall:
+  +0.54 in the first row of a unit-strain stagnation flow.)
+* divergence of v (the div-error diagnostic): R v_src, as v^n above.
+* pressure: the Neumann condition of eq. (19) at the wall, where v^n . n = 0:
+  grad p . n = (rho/dt) (v* - v^n) . n = rho a* . n, integrated across the mirror:
+  p_g = p_src + rho_src (v*_src - v^n_src) . (x_g - x_src) / dt.  At rest v* - v^n =
+  g dt and this is exactly the hydrostatic mirror, so walls hold a fluid at rest.
+  (Until 2026-12 the offset used v*_src, so the particles next to a wall had their
+  own normal velocity v^n_src . n removed at every step, as if the wall ran through
+  them: a divergence-free flow with v . n = 0 on the walls changed by 0.1 max|v|/3 in
+  one projection at 20 across, first order in dx; tests/test_pressure.py.)
 
 Every kernel here works in 2-D and 3-D (the state's ``dim``): mirrors across the faces,
 and across two or three of them at the edges and corners of a 3-D box.
@@ -122,12 +132,19 @@ def fill_ghost_scalars(st: ti.template()):
         st.step_dist[g] = st.step_dist[s]
         st.grad_c[g] = st.grad_c[s]
         st.interface[g] = st.interface[s]
-        n = st.normal[s]
-        r = st.refl[g]
-        for c in ti.static(range(st.dim)):
-            if r[c] == 1:
-                n[c] = -n[c]
-        st.normal[g] = n
+        st.normal[g] = mirrored(st, st.normal, g)
+
+
+@ti.func
+def mirrored(st: ti.template(), f: ti.template(), g: ti.i32):
+    """R f_src of ghost ``g``: its source's vector with the components along the axes it
+    was reflected across reversed (a periodic copy keeps them)."""
+    out = f[st.src[g]]
+    r = st.refl[g]
+    for c in ti.static(range(st.dim)):
+        if r[c] == 1:
+            out[c] = -out[c]
+    return out
 
 
 @ti.kernel
@@ -139,21 +156,39 @@ def fill_ghost_velocity_noslip(st: ti.template(), f: ti.template()):
 
 
 @ti.kernel
-def fill_ghost_velocity_div(st: ti.template(), f: ti.template()):
-    ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
-    for k in range(st.n_ghost[None]):
-        g = st.n_fluid + k
-        f[g] = f[st.src[g]]
-
-
-@ti.kernel
-def fill_ghost_pressure(st: ti.template(), dt: ti.f64):
-    """p_g = p_src + rho_src v*_src . (x_g - x_src) / dt, the Neumann condition of eq. (19)."""
+def fill_ghost_vstar(st: ti.template()):
+    """v*_g = R v^n_src + (v*_src - v^n_src) (m/s; module docstring), with st.v = v^n."""
     ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
     for k in range(st.n_ghost[None]):
         g = st.n_fluid + k
         s = st.src[g]
-        st.p[g] = st.p[s] + st.rho[s] * st.vstar[s].dot(st.gdisp[g]) / dt
+        st.vstar[g] = mirrored(st, st.v, g) + (st.vstar[s] - st.v[s])
+
+
+@ti.kernel
+def fill_ghost_velocity_reflected(st: ti.template(), f: ti.template()):
+    """f_g = R f_src: the divergence's extension of a velocity (module docstring)."""
+    ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
+    for k in range(st.n_ghost[None]):
+        g = st.n_fluid + k
+        f[g] = mirrored(st, f, g)
+
+
+@ti.func
+def neumann_offset(st: ti.template(), g: ti.i32, dt: ti.f64) -> ti.f64:
+    """p_g - p_src (Pa) of ghost ``g``: rho_src (v*_src - v^n_src) . (x_g - x_src) / dt, the
+    Neumann condition of eq. (19) at the wall (module docstring), with st.v = v^n."""
+    s = st.src[g]
+    return st.rho[s] * (st.vstar[s] - st.v[s]).dot(st.gdisp[g]) / dt
+
+
+@ti.kernel
+def fill_ghost_pressure(st: ti.template(), dt: ti.f64):
+    """p_g = p_src + the Neumann offset (:func:`neumann_offset`), with st.v = v^n."""
+    ti.loop_config(serialize=True)  # O(n) and cheap: serial beats waking the pool
+    for k in range(st.n_ghost[None]):
+        g = st.n_fluid + k
+        st.p[g] = st.p[st.src[g]] + neumann_offset(st, g, dt)
 
 
 def rebuild(st: ParticleState, reach: float, periodic: bool) -> int:
