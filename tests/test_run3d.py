@@ -143,7 +143,10 @@ def test_rerender_says_it_is_2d_only(tmp_path):
     out = tmp_path / "run"
     assert rti("run", "--no-render", "--quiet", "-o", str(out), "--set", "case.dim=3",
                "--set", "resolution.nx=8", "--set", "time.t_end=0.1").returncode == 0
-    res = rti("render", str(out))
-    assert res.returncode != 0
-    assert "3-D run" in res.stderr and "2-D only" in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+    for args in (("render", str(out)), ("figure", "stages", str(out))):
+        res = rti(*args)
+        assert res.returncode != 0
+        assert "3-D run" in res.stderr and "2-D only" in res.stderr
+        # one line, before anything runs (Taichi's banner went to stdout first)
+        assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert "Taichi" not in res.stdout, args

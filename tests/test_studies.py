@@ -140,6 +140,26 @@ def test_user_errors_are_one_line(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_a_set_of_a_key_the_study_sets_is_refused(tmp_path):
+    """--set of a key that the study sets for its members (or through one of its own
+    options) was overridden without a word; it is refused, naming the option."""
+    for args, option in ((["he1999", "--nx", "16", "--set", "resolution.nx=24"], "--nx"),
+                         (["density-ratio", "--ratios", "2", "--set",
+                           "case.density_ratio=7"], "--ratios"),
+                         (["bond", "--set", "case.bond=3"], "--bonds"),
+                         (["bond", "--amplitude", "0.01", "--set",
+                           "case.interface.amplitude=0.02"], "--amplitude"),
+                         (["convergence", "--set", "resolution.nx=30"], "--resolutions")):
+        res = rti("study", *args, "--out", str(tmp_path / "x"), "--dry-run")
+        assert res.returncode == 2, (args, res.stderr)
+        assert "the study sets" in res.stderr and f"({option})" in res.stderr, res.stderr
+    assert not (tmp_path / "x").exists()
+    # a key the study leaves alone is still a --set of every member
+    res = rti("study", "he1999", "--set", "resolution.nx=24", "--out", str(tmp_path / "y"),
+              "--dry-run")
+    assert res.returncode == 0 and "nx=24" in res.stdout, res.stdout + res.stderr
+
+
 def test_dry_run_lists_members(tmp_path):
     res = rti("study", "bond", "--out", str(tmp_path / "b"), "--dry-run")
     assert res.returncode == 0

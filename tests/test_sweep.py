@@ -82,6 +82,25 @@ def test_unknown_grid_key_is_a_one_line_error(tmp_path):
     assert res.returncode == 2 and "case.bond: expected a non-empty list" in res.stderr
 
 
+def test_base_config_by_packaged_case_name(tmp_path, monkeypatch):
+    """base_config takes a packaged case by name, as run does, in a folder without case
+    files; a checkout's relative path that is not there names the packaged case instead
+    of substituting it."""
+    from rti_taichi.app.sweep import SweepError
+
+    monkeypatch.chdir(tmp_path)
+    spec = tmp_path / "s.yaml"
+    spec.write_text("base_config: bo100_r5\ngrid: {case.bond: [50, 100]}\n")
+    sw = load_sweep(spec)
+    assert sw.member_config(sw.members[0]).case.density_ratio == 5
+    spec.write_text("base_config: rti_bo100_r5.yaml\ngrid: {case.bond: [50, 100]}\n")
+    assert load_sweep(spec).member_config(sw.members[1]).case.bond == 100
+    spec.write_text("base_config: ../rti_bo100_r5.yaml\ngrid: {case.bond: [50, 100]}\n")
+    with pytest.raises(SweepError, match="the packaged case of that file name is "
+                                         "base_config: bo100_r5"):
+        load_sweep(spec)
+
+
 def test_true_and_1_are_two_values_of_a_grid_and_1_and_1_0_one(tmp_path):
     spec = write_sweep(tmp_path / "g.yaml", tmp_path / "out",
                        grid={"output.video": [True, 1]})

@@ -38,11 +38,12 @@ it leaves out.
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
 from scipy.integrate import trapezoid
-from scipy.optimize import curve_fit
+from scipy.optimize import OptimizeWarning, curve_fit
 
 from ..io import output
 
@@ -134,7 +135,11 @@ def fit_growth(t: np.ndarray, a: np.ndarray, k: float, upper: float = UPPER,
 
     guess_n = max(np.arccosh(max(aw[-1] / a0, 1.0 + 1e-9)) / max(tw[-1], 1e-12), 1e-6)
     try:
-        (log_a, n), _ = curve_fit(model, tw, np.log(aw), p0=(math.log(a0), guess_n))
+        with warnings.catch_warnings():
+            # SciPy warns when it cannot estimate the covariance (a flat, stable mode):
+            # the covariance is not used here, and the fit's residual is reported
+            warnings.simplefilter("ignore", OptimizeWarning)
+            (log_a, n), _ = curve_fit(model, tw, np.log(aw), p0=(math.log(a0), guess_n))
     except (RuntimeError, ValueError) as exc:    # no convergence, or a singular problem
         hint = ("; the amplitude does not grow over the window (a stable or decaying mode)"
                 if aw[-1] <= a0 else "")

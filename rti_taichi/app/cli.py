@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from .. import __version__
 from ..config import ConfigError, load_config, packaged, parse_override, validate
 
 
-EXIT_USAGE, EXIT_ENVIRONMENT = 2, 1
+EXIT_USAGE, EXIT_ENVIRONMENT, EXIT_BROKEN_PIPE = 2, 1, 141
 
 
 def _fail(message: str, code: int = EXIT_USAGE) -> int:
@@ -342,6 +343,17 @@ def main(argv: list[str] | None = None) -> int:
         return handler(args)
     except (ConfigError, DataError, RunFolderError) as exc:
         return _fail(str(exc))
+    except BrokenPipeError:
+        # the reader of our output has gone (rti-taichi cases | head -1): nothing to say,
+        # and no one to say it to; the rest of the output goes nowhere, so the final
+        # flush does not fail again.  141 = 128 + SIGPIPE, what a shell reports for a
+        # program that the same pipe stopped.
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_BROKEN_PIPE
     except OSError as exc:
         return _fail(_os_message(exc), EXIT_ENVIRONMENT)
     except MemoryError:

@@ -115,8 +115,8 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
 
     out = Path(out).expanduser()
     if out.is_dir() and any(out.iterdir()) and not (overwrite or _is_demo_folder(out)):
-        raise RunFolderError(f"{out} exists and is not a demo folder; pass --overwrite "
-                             f"to replace it")
+        raise RunFolderError(f"{out} exists and is not a demo folder: choose another --out "
+                             f"(--overwrite replaces only a folder that rti-taichi wrote)")
     cfg = demo_config(overrides)
     cfg.output.dir = str(out)
     if quiet:

@@ -229,9 +229,9 @@ def make_renderer(cfg, field: str, image_height: int, value_range=None,
 
     ``value_range``: fixed (lo, hi); ``per_frame``: each frame's own min/max; neither:
     the renderer's default (pressure: the hydrostatic range rho_heavy g H_box)."""
+    _two_d_only(cfg)       # before the renderer's import starts Taichi
     from ..render.renderer import Renderer
 
-    _two_d_only(cfg)
     meta = run_meta(cfg)
     if per_frame:
         # without rho_heavy and gravity the renderer picks each frame's own range
@@ -437,12 +437,15 @@ def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), 
     image_height = check_image_height(int(image_height), "--height")
     out = Path(out) if out else Path("renders") / "figures" / "stages.png"
     stem = out.with_suffix("") if out.suffix.lower() in (".png", ".pdf") else out
-    columns = []
-    for rdir in run_dirs:
+    configs = []
+    for rdir in run_dirs:          # every folder checked before anything starts Taichi
         rdir = Path(rdir)
         if not rdir.is_dir():
             raise RunDataError(f"run folder {rdir} not found")
-        cfg = load_run_config(rdir)
+        configs.append((rdir, load_run_config(rdir)))
+        _two_d_only(configs[-1][1])
+    columns = []
+    for rdir, cfg in configs:
         rd = make_renderer(cfg, "pressure", image_height)
         panels = []
         for t in times:

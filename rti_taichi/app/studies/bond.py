@@ -18,8 +18,8 @@ import numpy as np
 from ...io import output
 from . import plotting
 from .members import all_members, growth, growth_columns, members_json
-from .protocol import (Study, StudyError, StudyRun, build, case_summary, common_overrides,
-                       config_path, source_name, variant, write_report)
+from .protocol import (Study, StudyError, StudyRun, build, case_summary, check_sets,
+                       common_overrides, config_path, source_name, variant, write_report)
 from .report import (fit_note, fmt, initial_value_note, md_table, members_section,
                      method_text, parameter_table, status_note)
 
@@ -54,6 +54,8 @@ def plan(bonds: Sequence = DEFAULT_BONDS, folder: Path | str = NAME,
          sets: Sequence[str] = ()) -> StudyRun:
     vals = list(dict.fromkeys(bond_value(b) for b in bonds))
     base_path = config_path(BASE_CASE)
+    check_sets(sets, {"case.bond": "--bonds", **({"case.interface.amplitude": "--amplitude"}
+                                                 if amplitude is not None else {})})
     sets = list(sets)
     if amplitude is not None:
         if not amplitude > 0:

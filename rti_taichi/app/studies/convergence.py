@@ -33,7 +33,7 @@ from . import plotting
 from .members import (CONTOUR_LEVEL, GRID_REFINE, MemberData, all_members, interface_at,
                       members_json, particle_tips)
 from .peer import largest
-from .protocol import (Study, StudyError, StudyRun, build, load, parse_floats,
+from .protocol import (Study, StudyError, StudyRun, build, check_sets, load, parse_floats,
                        parse_resolutions, whole_times, write_report, yaml_list)
 from .report import fmt, md_table, members_section, parameter_table, status_note
 
@@ -68,6 +68,8 @@ def plan(resolutions: Sequence[int] = DEFAULT_RESOLUTIONS, folder: Path | str = 
     # tip change over t* <= 4: lattice 0.011, 0.026, 0.016; columns 0.020, 0.0083, 0.0033
     # (div(mu grad v) release); columns, full viscous stress: 0.021, 0.012, 0.0025.
     # `--set case.layout=lattice` reproduces the paper's colour swap.
+    check_sets(sets, {"resolution.nx": "--resolutions", "output.snapshot_times": "--times",
+                      **({"time.t_end": "--t-end"} if t_end is not None else {})})
     ov = ([] if any(x.split("=", 1)[0].strip() == "case.layout" for x in sets)
           else ["case.layout=columns"])
     ov += list(sets) + ([f"time.t_end={t_end!r}"] if t_end is not None else [])

@@ -52,7 +52,8 @@ def plan(ratios: Sequence[float] = DEFAULT_RATIOS, folder: Path | str = "density
     if any(r <= 1 for r in ratios):
         raise StudyError(f"--ratios: every density ratio must be > 1, got {ratios}")
     base_path = config_path(BASE_CASE)
-    ov = common_overrides(base_path, sets, t_end, nx)
+    ov = common_overrides(base_path, sets, t_end, nx,
+                          controlled={"case.density_ratio": "--ratios"})
     members, sources = [], {}
     base_dict = load_config(base_path, overrides=ov).to_dict()
     for r in ratios:

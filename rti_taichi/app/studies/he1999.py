@@ -26,8 +26,9 @@ from . import plotting
 from .members import (CONTOUR_LEVEL, MemberData, centreline_tips, interface_at, member_data,
                       members_json, particle_tips, tip_abscissae)
 from .peer import largest
-from .protocol import (Study, StudyError, StudyRun, build, case_summary, config_path, load,
-                       parse_resolutions, source_name, write_report, yaml_list)
+from .protocol import (Study, StudyError, StudyRun, build, case_summary, check_sets,
+                       config_path, load, parse_resolutions, source_name, write_report,
+                       yaml_list)
 from .report import fmt, md_table, members_section, parameter_table, status_note
 
 NAME = "he1999"
@@ -57,9 +58,13 @@ def plan(folder: Path | str = NAME, nx=None, t_end=None, resolutions: Sequence[i
          sets: Sequence[str] = ()) -> StudyRun:
     """One run at nx (default the case file's), or one per nx of ``resolutions``."""
     base_path = config_path(BASE_CASE)
-    ov = list(sets)
     if nx is not None and resolutions:
         raise StudyError("give --nx or --resolutions, not both")
+    check_sets(sets, {**({"resolution.nx": "--nx" if nx is not None else "--resolutions"}
+                         if nx is not None or resolutions else {}),
+                      **({"time.t_end": "--t-end", "output.snapshot_times":
+                          "the case file's, cut at --t-end"} if t_end is not None else {})})
+    ov = list(sets)
     if nx is not None:
         ov.append(f"resolution.nx={int(nx)}")
     cfg = load(base_path, ov)

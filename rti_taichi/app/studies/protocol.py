@@ -150,9 +150,26 @@ def parse_resolutions(text: str, what: str = "--resolutions", minimum: int = 8) 
 FRAME_HEIGHT = 480     # px: the frames of a member that renders (the montage's panels)
 
 
-def common_overrides(base_path, sets, t_end=None, nx=None) -> list[str]:
+def check_sets(sets: Sequence[str], controlled: dict[str, str]) -> None:
+    """A --set of a key that the study sets itself (``controlled``: key -> the option or
+    reason) would be overridden without a word: a StudyError naming both."""
+    for text in sets:
+        key = text.split("=", 1)[0].strip()
+        if key in controlled:
+            raise StudyError(f"--set {text}: the study sets {key} itself "
+                             f"({controlled[key]}); leave it out of --set")
+
+
+def common_overrides(base_path, sets, t_end=None, nx=None,
+                     controlled: dict[str, str] | None = None) -> list[str]:
     """--set, --t-end and --nx as overrides of a case file, with snapshots at whole t*
-    (and at the end) and the frame height of the montages."""
+    (and at the end) and the frame height of the montages; a --set of a key the study
+    sets (these, and ``controlled``: the members' keys) is refused."""
+    check_sets(sets, {**({"time.t_end": "--t-end"} if t_end is not None else {}),
+                      **({"resolution.nx": "--nx"} if nx is not None else {}),
+                      "output.snapshot_times": "at every whole t* to the end",
+                      "output.frame_height": f"{FRAME_HEIGHT} px, the montages' panels",
+                      **(controlled or {})})
     ov = list(sets)
     if t_end is not None:
         ov.append(f"time.t_end={float(t_end)!r}")

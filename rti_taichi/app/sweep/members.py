@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ...config import (ConfigError, check_name, load_config, parse_override, plain_name,
-                       read_yaml)
+from ...config import (ConfigError, check_name, load_config, packaged, parse_override,
+                       plain_name, read_yaml)
 
 SWEEP_KEYS = ("name", "base", "base_config", "grid", "members")
 SUCCESS = ("completed", "stopped_at_wall")
@@ -170,8 +170,20 @@ def _resolve_base_path(sweep_path: Path, value) -> Path:
     for c in candidates:
         if c.is_file():
             return c.resolve()
+    if len(p.parts) == 1:
+        # a packaged case by name (bo100_r5, rti_bo100_r5.yaml), as rti-taichi run takes it
+        try:
+            return packaged.path(value)
+        except KeyError:
+            pass
     tried = " or ".join(str(c) for c in candidates)
-    raise SweepError(f"{sweep_path}: base_config: file not found ({tried})")
+    # a path to a case file of the checkout (../rti_bo100_r5.yaml) outside it: the
+    # packaged case of that file name, if there is one, is named, not substituted
+    name = packaged.case_name(p.name)
+    hint = (f"; the packaged case of that file name is base_config: {name}"
+            if name in packaged.names() else
+            f"; a packaged case by name: one of {', '.join(packaged.names())}")
+    raise SweepError(f"{sweep_path}: base_config: file not found ({tried}){hint}")
 
 
 def _read_base(path: Path, data: dict) -> dict:
