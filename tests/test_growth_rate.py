@@ -111,6 +111,34 @@ def test_initial_value_comparison_is_like_for_like():
     assert math.isnan(compare_with_initial_value(stable, t, a, fit, k)["ratio"])
 
 
+def test_stable_box_modes_are_left_out_of_the_exact_curve_up_to_a_share():
+    """A sine between walls with surface tension (Bo = 100, ratio 3): the box modes j >= 5
+    are stable (2.0 % of the interface); the exact curve leaves them out and says so; at
+    Bo = 42 (j = 3 stable too, 28 %) there is no curve, and the reason is given."""
+    import math
+
+    import numpy as np
+    import pytest
+
+    from rti_taichi.analysis.growth import (STABLE_SHARE_MAX, reference_curve, stable_share,
+                                            wall_modes)
+    from rti_taichi.config import load_config
+
+    cfg = load_config(overrides=["case.density_ratio=3", "case.bond=100"])
+    share = stable_share(cfg)
+    assert share == pytest.approx(0.0199, abs=5e-4) and share <= STABLE_SHARE_MAX
+    t = np.linspace(0.0, 2.0, 9)
+    a = reference_curve(cfg, t, 1.0)
+    assert np.all(np.isfinite(a)) and a[-1] > a[0]
+    # at t = 0 the curve is the unstable modes' share of the interface
+    kept = abs(sum(w for k, w in wall_modes(cfg) if k < 5 * math.pi))
+    assert a[0] == pytest.approx(kept, rel=1e-6)
+    assert stable_share(load_config(overrides=["case.density_ratio=3"])) == 0.0
+    steep = load_config(overrides=["case.density_ratio=3", "case.bond=42"])
+    with pytest.raises(ValueError, match="stable in linear theory carry"):
+        reference_curve(steep, t, 1.0)
+
+
 def test_wall_modes_of_the_benchmark_sine():
     """sin(2 pi x) on [0, 1] between walls: odd cosines only, shares 64 / ((4 - j^2) pi)^2
     (72.05 % j = 1, 25.94 % j = 3), summing to the whole mode."""

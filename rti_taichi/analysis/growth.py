@@ -217,14 +217,43 @@ def wall_modes(cfg, weight_tol: float = 1e-4) -> list[tuple[float, complex]]:
     return [(kj, wj / abs(total)) for kj, wj in modes]
 
 
+# Between side walls a sine is a sum of box modes cos(j pi x / W); with surface tension
+# the short ones (j pi / W above the capillary cut-off) are stable.  The theory has no
+# curve for them (complex poles, refused), but from rest each stays within its initial
+# share of the interface (a damped standing wave), so leaving them out of the exact curve
+# changes it by at most their summed share of a0 at t = 0, and relatively less as the
+# unstable modes grow.  Left out up to STABLE_SHARE_MAX of the initial interface (the
+# Bo = 100 sine: 2.0 %, a quarter of the curves' 7.5 % bound in the tests); beyond it
+# there is no comparison.  The share left out is reported (``stable_share``).
+STABLE_SHARE_MAX = 0.05
+
+
+def stable_share(cfg) -> float:
+    """The summed |share| of the initial interface (:func:`wall_modes`) in box modes that
+    are stable in linear theory (0 when every mode grows)."""
+    d, c = cfg.derived(), cfg.case
+    return float(sum(abs(wj) for kj, wj in wall_modes(cfg)
+                     if not theory.growth_rates(kj, d.gravity, d.rho_light, c.density_ratio,
+                                                d.mu_heavy, d.mu_light, d.sigma)["viscous"] > 0))
+
+
 def reference_curve(cfg, t: np.ndarray, a0: float) -> np.ndarray:
     """Interface amplitude (m) of the exact linear initial-value problem for this case's
     mode, fluids and depths, at times t (s); see :func:`theory.interface_amplitude`.
     With side walls it is the free-slip box (:func:`wall_modes`); the no-slip walls'
-    drag is what it leaves out."""
+    drag is what it leaves out, and so are the stable box modes if they carry at most
+    STABLE_SHARE_MAX of the interface (ValueError beyond)."""
     d, c = cfg.derived(), cfg.case
+    share = stable_share(cfg)
+    if share > STABLE_SHARE_MAX:
+        raise ValueError(f"box modes that are stable in linear theory carry {share:.1%} of "
+                         f"the initial interface (no exact curve for them; at most "
+                         f"{STABLE_SHARE_MAX:.0%} are left out)")
     total = np.zeros(np.size(t), dtype=complex)
     for kj, wj in wall_modes(cfg):
+        if share and not theory.growth_rates(kj, d.gravity, d.rho_light, c.density_ratio,
+                                             d.mu_heavy, d.mu_light, d.sigma)["viscous"] > 0:
+            continue
         total += wj * theory.interface_amplitude(t, kj, d.gravity, d.rho_heavy, d.rho_light,
                                                  d.mu_heavy, d.mu_light, d.sigma,
                                                  c.height - c.interface.mean,
@@ -250,7 +279,8 @@ def compare_with_initial_value(cfg, t: np.ndarray, a: np.ndarray, fit: dict, k: 
     if not math.isfinite(ref_fit["n"]):
         return dict(none, error=f"the exact curve: {ref_fit['why']}")
     return {"n": ref_fit["n"], "ratio": fit["n"] / ref_fit["n"],
-            "max_curve_deviation": float(np.max(np.abs(a[:m] / ref - 1.0)))}
+            "max_curve_deviation": float(np.max(np.abs(a[:m] / ref - 1.0))),
+            "stable_share": stable_share(cfg)}
 
 
 def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = True) -> dict:
@@ -282,7 +312,10 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
                    max_curve_deviation=iv["max_curve_deviation"],
                    # the cosh fit's start-up bias: the exact curve's fit over the normal mode
                    initial_value_over_viscous=iv["n"] / visc if visc > 0 else math.nan,
-                   initial_value_why=iv.get("error", ""))
+                   initial_value_why=iv.get("error", ""),
+                   # the share of the initial interface in stable box modes, left out of
+                   # the exact curve (STABLE_SHARE_MAX)
+                   initial_value_stable_share=iv.get("stable_share", math.nan))
     return out
 
 
@@ -316,6 +349,7 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
                                     + ("periodic in x" if cfg.case.sides == "periodic" else
                                        "free-slip side walls (their eigenmodes; the no-slip "
                                        "walls' drag is left out)")),
+        "initial_value_stable_share": m["initial_value_stable_share"],
         "fit": m["fit"], "amplitude_column": column,
     }
     for key in ("fit", "theory", "initial_value"):
@@ -385,7 +419,10 @@ def main_print(result: dict) -> str:
     if not math.isfinite(result["ratio_to_initial_value"]):
         return (first + "\nno comparison with the exact initial-value curve: "
                 + result.get("initial_value_error", "unknown"))
+    share = result["initial_value_stable_share"]
+    left_out = (f" (stable box modes, {100 * share:.1f} % of the initial interface, left "
+                f"out of the exact curve)" if share > 0 else "")
     return (first + f"\nsame fit on the exact initial-value curve: n = "
             f"{_g(result['initial_value_fit_n'])} 1/s; ratio "
             f"{_g(result['ratio_to_initial_value'], '.3f')}; largest gap between the curves "
-            f"{_g(100 * result['max_curve_deviation'], '.1f')} %")
+            f"{_g(100 * result['max_curve_deviation'], '.1f')} %" + left_out)
