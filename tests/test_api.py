@@ -194,7 +194,7 @@ def test_to_pandas_says_what_is_missing(tmp_path, monkeypatch):
 
 
 # NumPy imported before rti_taichi, as a script or a notebook does: OpenBLAS has loaded
-# with a thread per core (rti_taichi/__init__.py's OPENBLAS_NUM_THREADS came too late).
+# with a thread per core (only the command line sets OPENBLAS_NUM_THREADS).
 BLAS_SCRIPT = textwrap.dedent('''
     import json, sys
     import numpy as np
@@ -229,9 +229,24 @@ def test_a_run_uses_one_blas_thread_when_numpy_came_first(tmp_path):
         pytest.skip(f"BLAS started with {out['before']} thread(s) on this machine: "
                     "nothing to cap")
     assert out["during"] and all(set(t.values()) == {1} for t in out["during"]), out["during"]
-    # NumPy's library has its threads back (SciPy's, loaded after `import rti_taichi`,
-    # started with the one thread of rti_taichi/__init__.py's OPENBLAS_NUM_THREADS)
+    # NumPy's library has its threads back
     assert {k: out["after"][k] for k in out["before"]} == out["before"]
+
+
+def test_import_leaves_the_importers_blas_alone(tmp_path):
+    """``import rti_taichi`` sets no BLAS thread variable (it used to, so that SciPy's
+    OpenBLAS, loaded later by a notebook, kept one thread for good); the command line
+    does, before NumPy loads."""
+    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in keys}
+    code = ("import os, rti_taichi, rti_taichi.config; "
+            f"print([os.environ.get(k) for k in {keys!r}]); "
+            "import rti_taichi.app.cli; "
+            f"print([os.environ.get(k) for k in {keys!r}])")
+    res = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split("\n")[:2] == ["[None, None, None]", "['1', '1', '1']"]
 
 
 def test_a_folder_of_the_wrong_type_is_named_in_the_error():

@@ -385,6 +385,19 @@ def test_8_demo_into_a_foreign_folder(tmp_path):
     assert fingerprint(other) == before
 
 
+def test_8_a_demo_that_failed_is_replaced_by_the_next_demo(tmp_path):
+    """A demo that stopped before its GIF (here: no ffmpeg) left a folder that the next
+    demo refused as "not a demo folder"; it is the demo's run folder, and is replaced."""
+    out = tmp_path / "demo"
+    args = ("demo", "--out", out, "--quiet", "--set", "resolution.nx=16", "--set",
+            "time.t_end=0.2")
+    first = rti(*args, env={"IMAGEIO_FFMPEG_EXE": str(tmp_path / "no_ffmpeg")})
+    assert first.returncode == 1 and not (out / "demo.gif").exists(), first.stderr
+    second = rti(*args)
+    assert second.returncode == 0, second.stderr
+    assert (out / "demo.gif").is_file() and (out / "still.png").is_file()
+
+
 def test_8_two_overwrites_at_the_same_instant(tmp_path, tiny_run):
     """Six --overwrite runs of one folder started together: one runs, the others stop
     with "in use", none with a traceback.  The folder holds 2000 more files of ours, so

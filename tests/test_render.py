@@ -188,6 +188,21 @@ def test_encode_frames_from_pngs(tmp_path):
     assert not (tmp_path / "empty.mp4").exists()
 
 
+def test_a_missing_ffmpeg_is_one_line_with_the_way_round_it(tmp_path, monkeypatch):
+    """Without imageio-ffmpeg the first frame raised imageio's ImportError (a traceback);
+    it is an OSError (the command line's environment failure, exit 1) naming the file,
+    the fix and output.video: false."""
+    def no_plugin(self, iio2):
+        raise ImportError("The FFMPEG plugin is not installed")
+
+    monkeypatch.setattr(VideoWriter, "_get_writer", no_plugin)
+    w = VideoWriter(tmp_path / "video.mp4", fps=10)
+    with pytest.raises(OSError) as info:
+        w.write(np.zeros((8, 8, 3), np.uint8))
+    assert info.value.filename == str(tmp_path / "video.mp4")
+    assert "imageio-ffmpeg" in info.value.strerror and "output.video: false" in info.value.strerror
+
+
 def test_bucket_slots_follow_particle_order():
     """The counting sort gives each particle of a cell its rank among that cell's
     particles in index order, the same bits at every call (a parallel atomic_add handed

@@ -17,8 +17,19 @@ import os
 import sys
 from pathlib import Path
 
-from .. import __version__
-from ..config import ConfigError, load_config, packaged, parse_override, validate
+# NumPy's OpenBLAS would otherwise keep a worker thread per core spinning between the
+# dot products of the PPE's Krylov solver.  On vectors of 1e4-1e5 entries that buys
+# nothing (100x200 benchmark: 97 ms per step with two BLAS threads, 100 ms with one) but
+# it doubles the CPU time (188 -> 107 ms per step) and takes the core that Taichi's
+# kernels and the other members of a sweep need.  Set here, for the command line and the
+# processes it starts, before anything imports NumPy; not by ``import rti_taichi``, whose
+# importer (a script, a notebook) keeps its own BLAS threads, capped only while a run
+# goes (linalg/blas.py).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from .. import __version__  # noqa: E402
+from ..config import ConfigError, load_config, packaged, parse_override, validate  # noqa: E402
 
 
 EXIT_USAGE, EXIT_ENVIRONMENT, EXIT_BROKEN_PIPE = 2, 1, 141

@@ -56,10 +56,21 @@ def demo_config(overrides: list[str] | None = None):
 
 
 def _is_demo_folder(path: Path) -> bool:
-    """An earlier demo's folder: this program's demo.gif or still.png is in it."""
+    """An earlier demo's folder: this program's demo.gif or still.png is in it, or it is
+    this program's run folder of a demo that did not get that far (it failed, or was
+    stopped before its GIF): marked, with a config.yaml named as the demo's."""
+    from ..config import ConfigError, load_config
     from ..io import output
+    from ..io.runfolder import read_marker
 
-    return output.is_own(path / "demo.gif") or output.is_own(path / "still.png")
+    if output.is_own(path / "demo.gif") or output.is_own(path / "still.png"):
+        return True
+    if read_marker(path, "run") is None or not (path / "config.yaml").is_file():
+        return False
+    try:
+        return load_config(path / "config.yaml").name == DEMO_CONFIG["name"]
+    except (ConfigError, OSError):
+        return False
 
 
 def write_gif_and_still(run_dir, cfg, log=print) -> tuple[Path | None, Path | None]:

@@ -106,7 +106,19 @@ class VideoWriter:
         import imageio.v2 as iio2
 
         self.tmp_path = output.tmp_path(self.path)
-        self._writer = iio2.get_writer(
+        try:
+            self._writer = self._get_writer(iio2)
+        except (ImportError, FileNotFoundError, RuntimeError) as exc:
+            if isinstance(exc, RuntimeError) and "ffmpeg" not in str(exc).lower():
+                raise
+            # an environment failure (exit 1) in one line, with the way round it
+            raise OSError(0, f"no ffmpeg to encode the video ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())[:160]}); pip install "
+                             f"imageio-ffmpeg, or set output.video: false",
+                          str(self.path)) from None
+
+    def _get_writer(self, iio2):
+        return iio2.get_writer(
             str(self.tmp_path), format="FFMPEG", mode="I", fps=self.fps, codec=self.codec,
             quality=self.quality, pixelformat=self.pixelformat,
             macro_block_size=self.macro_block_size, ffmpeg_params=self.ffmpeg_params or None,

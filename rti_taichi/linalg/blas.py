@@ -3,10 +3,10 @@
 OpenBLAS keeps a worker thread per core that spins for a while after each threaded call.
 The PPE's Krylov solver makes a dot product or a norm of 1e4-1e5 entries every few
 microseconds, which OpenBLAS splits across threads; its spinning workers then take the
-core that Taichi's kernels run on.  ``rti_taichi/__init__.py`` sets OPENBLAS_NUM_THREADS=1
-before NumPy loads, which covers the command line; a script or a notebook that imports
-NumPy first (``import numpy as np`` at the top) has loaded OpenBLAS with a thread per core
-by then.  Measured with the Python API, 100x200 to t* = 5 (benchmarks/api_blas_threads.py,
+core that Taichi's kernels run on.  The command line (``app/cli.py``) sets
+OPENBLAS_NUM_THREADS=1 before NumPy loads; ``import rti_taichi`` does not (a library
+should not change its importer's BLAS), so a script or a notebook has OpenBLAS with a
+thread per core, whatever it imported first.  Measured with the Python API, 100x200 to t* = 5 (benchmarks/api_blas_threads.py,
 two interleaved rounds): NumPy imported first, without this cap, 43.3 / 42.2 s wall and
 79 / 77 s CPU; with it 37.1 / 31.9 s and 50 / 43 s; rti_taichi imported first 32.5 /
 33.2 s and 43 / 44 s.  :func:`one_blas_thread` caps the loaded BLAS libraries at
