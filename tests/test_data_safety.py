@@ -398,6 +398,59 @@ def test_8_a_demo_that_failed_is_replaced_by_the_next_demo(tmp_path):
     assert (out / "demo.gif").is_file() and (out / "still.png").is_file()
 
 
+def test_8_a_damaged_frame_stops_a_resume_and_keeps_the_video(tmp_path, tiny_run):
+    """A resume encodes video.mp4 from the PNG frames; a garbage or foreign-sized frame
+    was an OSError (or a traceback) after the old video had been removed.  Every frame
+    is read first: one line naming it, exit 2, and the video as it was."""
+    from PIL import Image
+
+    for name, damage in (("garbage", lambda f: f.write_bytes(b"garbage\n")),
+                         ("size", lambda f: Image.new("RGB", (32, 32)).save(f))):
+        run = copy_run(tiny_run, tmp_path / name)
+        video = (run / "video.mp4").read_bytes()
+        frame = run / "frames" / "frame_00002.png"
+        damage(frame)
+        res = rti("run", "--resume", run, "--quiet", "--set", "time.t_end=0.3")
+        one_line_error(res, 2, "frame_00002.png")
+        assert (run / "video.mp4").read_bytes() == video, name
+
+
+def test_8_json_records_nested_too_deep_or_not_files(tmp_path, tiny_run):
+    """Our JSON records are read by one reader (output.read_json): JSON nested past the
+    parser's recursion limit was a RecursionError traceback in four commands, and a FIFO
+    under a record's name blocked a resume for good (SIGTERM did not stop it); both read
+    as a damaged record, the FIFO never opened."""
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 200000 + "]" * 200000)
+    with pytest.raises(output.DataError, match="nested too deep"):
+        output.read_json(deep)
+    assert output.read_json_record(deep) is None
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    assert output.read_json_record(fifo) is None          # (returns: never opened)
+    run = copy_run(tiny_run, tmp_path / "run")
+    (run / "summary.json").unlink()
+    os.mkfifo(run / "summary.json")
+    res = rti("run", "--resume", run, "--quiet", "--no-render", "--set", "time.t_end=0.3",
+              timeout=120)
+    assert "Traceback" not in res.stderr, res.stderr
+    other = copy_run(tiny_run, tmp_path / "other")
+    (other / "summary.json").write_text("[" * 200000 + "]" * 200000)
+    res = rti("compare", other, tiny_run, "-o", tmp_path / "cmp", timeout=120)
+    assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+
+
+def test_8_an_unknown_home_folder_is_one_line(tmp_path, tiny_run):
+    """~nosuchuser in a path was pathlib's RuntimeError (a traceback), or a folder named
+    "~nosuchuser" in the working folder; it is refused in one line, nothing written."""
+    for args in (("run", *TINY, "-o", "~nosuchuser/x", "--dry-run"),
+                 ("run", "--resume", "~nosuchuser/x"),
+                 ("run", *TINY, "--set", "output.dir=~nosuchuser/x"),
+                 ("compare", tiny_run, tiny_run, "-o", "~nosuchuser/c")):
+        one_line_error(rti(*args, cwd=tmp_path), 2, "no home folder for ~nosuchuser")
+    assert not list(tmp_path.iterdir())
+
+
 def test_8_two_overwrites_at_the_same_instant(tmp_path, tiny_run):
     """Six --overwrite runs of one folder started together: one runs, the others stop
     with "in use", none with a traceback.  The folder holds 2000 more files of ours, so

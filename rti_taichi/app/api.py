@@ -25,7 +25,6 @@ import copy
 import csv
 import html
 import io
-import json
 import math
 import os
 import re
@@ -38,7 +37,6 @@ import numpy as np
 from ..config import ALL_KEYS, Config, ConfigError, load_config, validate
 from ..config.loading import _merge, _unknown, overrides_to_dict, parse_override
 from ..io import output
-from ..io.output import DataError
 from ..io.runfolder import RunFolderError, prepare_folder, require_run_folder, resolve
 
 # A video larger than this is linked from the notebook, not embedded in it: base64 makes
@@ -324,13 +322,6 @@ def load_run(folder: str | os.PathLike) -> RunResult:
         raise RunFolderError(f"{given} has no summary.json: its run has not ended (still "
                              f"running, or killed: continue it with rti-taichi run "
                              f"--resume {given})")
-    try:
-        summary = json.loads(output.read_text(summary_path, "summary"))
-    except ValueError as exc:   # (DataError is a ValueError: raised as it is)
-        if isinstance(exc, DataError):
-            raise
-        raise DataError(f"{summary_path}: not JSON ({exc})") from None
-    if not isinstance(summary, dict):
-        raise DataError(f"{summary_path}: not a summary (a JSON object expected)")
+    summary = output.read_json(summary_path, "summary")
     cfg = load_config(real / "config.yaml")
     return RunResult(real, summary, cfg, _columns(real / "diagnostics.csv"))

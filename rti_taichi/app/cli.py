@@ -110,7 +110,9 @@ def cmd_run(args) -> int:
 
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
     if args.resume:
-        run_dir = Path(args.resume).expanduser()
+        from ..io.runfolder import expand_user
+
+        run_dir = expand_user(args.resume)
         cfg_path = run_dir / "config.yaml"
         clash = [name for name, given in (("a config file", args.config),
                                           ("--output", args.output),

@@ -145,14 +145,8 @@ def load_folder(folder, what: str) -> dict:
     data = data[np.argsort(data[:, 0], kind="stable")]
     times = set(_times(folder, _INTERFACE)) | set(_times(folder, _SNAPSHOT, "snapshots"))
     summary = {}
-    if (folder / "summary.json").is_file():
-        import json
-        try:
-            summary = json.loads(output.read_text(folder / "summary.json", "summary"))
-        except ValueError:
-            summary = {}
-    if not isinstance(summary, dict):
-        summary = {}
+    if (folder / "summary.json").exists():
+        summary = output.read_json_record(folder / "summary.json", "summary") or {}
     return {"folder": folder, "cfg": cfg, "t": data[:, 0], "spike": data[:, 1],
             "bubble": data[:, 2], "times": sorted(times),
             "solver": summary.get("solver", "rti-taichi"), "status": summary.get("status")}
@@ -372,7 +366,9 @@ def cmd_compare(args) -> int:
     a, b = result["_sides"]
     folder = Path(args.output) if args.output else \
         Path("renders") / "compare" / f"{a['folder'].name}_vs_{b['folder'].name}"
-    folder = folder.expanduser()
+    from ..io.runfolder import expand_user
+
+    folder = expand_user(folder)
     refuse_dangerous(folder.absolute(), "output folder")
     if os.path.lexists(folder) and not folder.is_dir():
         what = "a broken symlink" if not folder.exists() else "not a folder"

@@ -33,7 +33,6 @@ Nothing here changes the physics data: the run folder is only read.
 """
 from __future__ import annotations
 
-import json
 import math
 import re
 import sys
@@ -308,11 +307,8 @@ def rerender_run(run_dir, field: str | None = None, image_height: int | None = N
                            f"rerender.json); choose another folder")
     if not fresh and (out / "rerender.json").is_file():
         # an earlier re-render of another run: replacing it would lose that run's frames
-        try:
-            earlier = json.loads(output.read_text(out / "rerender.json", "rerender record"))
-        except ValueError:
-            earlier = {}
-        other = earlier.get("run_dir") if isinstance(earlier, dict) else None
+        earlier = output.read_json_record(out / "rerender.json", "rerender record") or {}
+        other = earlier.get("run_dir")
         if other and Path(other).resolve() != run_dir.resolve():
             raise RunDataError(f"--out {out} holds a re-render of another run ({other}); "
                                f"choose another folder")
@@ -405,15 +401,9 @@ def stage_panel(run_dir, cfg, t: float, renderer, field: str = "pressure") -> Pa
     times = [r["t_star"] for r in output.read_csv(diag, required=("t_star",),
                                                   min_rows=1)][: len(pngs)]
     k = int(np.argmin([abs(ts - t) for ts in times]))
-    import imageio.v3 as iio
+    from ..io.video import read_frame
 
-    try:
-        img = np.asarray(iio.imread(pngs[k]))
-    except (OSError, ValueError, SyntaxError) as exc:   # (Pillow's errors for bad files)
-        raise DataError(f"{pngs[k]}: damaged image ({type(exc).__name__})") from None
-    if img.ndim != 3 or img.shape[2] < 3:
-        raise DataError(f"{pngs[k]}: not an RGB frame (shape {img.shape})")
-    return Panel(img[..., :3], times[k], pngs[k].name)
+    return Panel(read_frame(pngs[k]), times[k], pngs[k].name)
 
 
 def stages_figure(run_dirs: Sequence, times: Sequence[float] = (1.0, 3.0, 5.0), out=None,

@@ -28,6 +28,7 @@ the requests served) and said in one line when the view closes.
 from __future__ import annotations
 
 import csv
+import io
 import ipaddress
 import json
 import math
@@ -356,14 +357,17 @@ class LiveView:
     def _preload(self, path: Path):
         """The amplitude series so far of a resumed run (diagnostics.csv); unreadable:
         the plot starts at the resume."""
+        from ..io import output
+
         try:
-            with open(path, newline="") as f:
-                for r in csv.DictReader(f):
-                    t = _finite(r.get("t_star"))
-                    if t is not None:
-                        self._series_t.append(t)
-                        self._series_a.append(_amplitude(r))
-        except (OSError, ValueError, csv.Error):
+            # read_text: a regular file only (a FIFO there would block the view for good)
+            text = output.read_text(path, "table")
+            for r in csv.DictReader(io.StringIO(text, newline="")):
+                t = _finite(r.get("t_star"))
+                if t is not None:
+                    self._series_t.append(t)
+                    self._series_a.append(_amplitude(r))
+        except (OSError, ValueError, csv.Error):     # (output.DataError is a ValueError)
             self._series_t, self._series_a = [], []
 
     def state(self, since: int = 0, gen: int | None = None) -> dict:

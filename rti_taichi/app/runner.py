@@ -28,7 +28,6 @@ exception, i.e. a bug: recorded here, then the traceback).
 """
 from __future__ import annotations
 
-import json
 import re
 import signal
 import threading
@@ -54,7 +53,9 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 def default_run_dir(cfg: Config) -> Path:
     """``output.dir`` (``~`` expanded), or ``renders/<name>``."""
-    return Path(cfg.output.dir).expanduser() if cfg.output.dir else Path("renders") / cfg.name
+    from ..io.runfolder import expand_user
+
+    return expand_user(cfg.output.dir) if cfg.output.dir else Path("renders") / cfg.name
 
 
 def newest_checkpoint_name(run_dir: Path) -> str | None:
@@ -292,12 +293,8 @@ class Run:
         this very checkpoint)?  Then nothing is recomputed or rewritten (summary.json
         keeps the timings of the sessions that did the work); only a missing video is
         encoded."""
-        try:
-            summary = json.loads((self.run_dir / "summary.json").read_text())
-        except (OSError, ValueError):
-            summary = {}
-        if not isinstance(summary, dict):   # damaged: as if there were none
-            summary = {}
+        # damaged (or not a regular file: never opened): as if there were none
+        summary = output.read_json_record(self.run_dir / "summary.json", "summary") or {}
         step, t_star = int(state["step"]), float(state["t"]) / self.cfg.derived().time_unit
         status, here = summary.get("status"), summary.get("steps") == step
         if not (here and (status == "stopped_at_wall" or (

@@ -351,6 +351,30 @@ def read_text(path, what: str = "file") -> str:
         raise DataError(f"{path}: not UTF-8 text (byte {exc.start})") from None
 
 
+def read_json(path, what: str = "JSON record") -> dict:
+    """The JSON object in ``path`` (read by :func:`read_text`: a regular file only, never
+    a FIFO, size-capped); DataError naming the file if it is absent, not JSON, nested
+    beyond the parser's recursion limit, or not an object."""
+    text = read_text(path, what)
+    try:
+        data = json.loads(text)
+    except RecursionError:
+        raise DataError(f"{path}: not a {what} (JSON nested too deep)") from None
+    except ValueError as exc:
+        raise DataError(f"{path}: not JSON ({' '.join(str(exc).split())[:120]})") from None
+    if not isinstance(data, dict):
+        raise DataError(f"{path}: not a {what} (a JSON object expected)")
+    return data
+
+
+def read_json_record(path, what: str = "JSON record") -> dict | None:
+    """:func:`read_json`, or None where it would fail: a damaged record reads as none."""
+    try:
+        return read_json(path, what)
+    except DataError:
+        return None
+
+
 def read_csv(path, required: tuple[str, ...] = (), min_rows: int = 0) -> list[dict]:
     """A table written by :func:`write_csv`, numbers as floats.  DataError (one line
     naming the file) for a missing or truncated file, a missing column, a ragged row,

@@ -41,12 +41,24 @@ class RunFolderError(Exception):
 
 def expand(path) -> Path:
     """``~`` expanded, made absolute (not resolved: a symlink stays visible)."""
+    return Path(os.path.abspath(expand_user(path)))
+
+
+def expand_user(path) -> Path:
+    """``~`` and ``~user`` expanded (relative stays relative); RunFolderError naming the
+    path where that cannot be done (~nosuchuser, a NUL, bytes the file system cannot
+    encode) instead of pathlib's RuntimeError or ValueError."""
     text = str(path)
     try:
         if "\0" in text:
             raise ValueError("a NUL character")
         text.encode(sys.getfilesystemencoding(), "strict")
-        return Path(os.path.abspath(os.path.expanduser(text)))
+        out = os.path.expanduser(text)
+        if text.startswith("~") and out == text:
+            # os.path leaves an unknown ~user as it is: a folder named "~user" in the
+            # working folder is never what was meant
+            raise ValueError(f"no home folder for {text.split(os.sep, 1)[0]}")
+        return Path(out)
     except (ValueError, UnicodeError, RuntimeError) as exc:  # RuntimeError: ~nosuchuser
         raise RunFolderError(f"folder {text[:80]!r} cannot be used as a path ({exc})") from None
 

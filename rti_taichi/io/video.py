@@ -196,10 +196,34 @@ def encode_frames(frames: Iterable, path, fps: float = 20.0, **kwargs) -> Path |
     Atomic like :class:`VideoWriter` (whose keyword arguments ``kwargs`` are passed on);
     returns the final path, or None when there were no frames (no file is written).
     """
-    import imageio.v3 as iio
-
+    frames = list(frames)
+    # every PNG read and checked before the writer removes an earlier video.mp4: a damaged
+    # or foreign frame is a DataError naming it, and the earlier video stays
+    shape = None
+    for f in frames:
+        a = read_frame(f) if isinstance(f, (str, os.PathLike)) else _as_frame(f)[..., :3]
+        if shape is None:
+            shape = a.shape
+        elif a.shape != shape:
+            raise output.DataError(f"{f if isinstance(f, (str, os.PathLike)) else 'a frame'}"
+                                   f": {a.shape[1]}x{a.shape[0]} px, the first frame is "
+                                   f"{shape[1]}x{shape[0]}: not a frame of this video")
     vw = VideoWriter(path, fps=fps, **kwargs)
     with vw:
         for f in frames:
-            vw.write(iio.imread(f) if isinstance(f, (str, os.PathLike)) else f)
+            vw.write(read_frame(f) if isinstance(f, (str, os.PathLike)) else f)
     return vw.path if vw.n_frames else None
+
+
+def read_frame(path) -> np.ndarray:
+    """An RGB frame (H, W, 3) uint8 from a PNG file; a damaged or non-RGB file is a
+    DataError naming it."""
+    import imageio.v3 as iio
+
+    try:
+        img = np.asarray(iio.imread(path))
+    except (OSError, ValueError, SyntaxError) as exc:   # (Pillow's errors for bad files)
+        raise output.DataError(f"{path}: damaged image ({type(exc).__name__})") from None
+    if img.ndim != 3 or img.shape[2] < 3 or img.dtype != np.uint8:
+        raise output.DataError(f"{path}: not an RGB frame (shape {img.shape}, {img.dtype})")
+    return img[..., :3]

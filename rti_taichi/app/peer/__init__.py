@@ -80,7 +80,6 @@ that contour.
 """
 from __future__ import annotations
 
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -185,7 +184,7 @@ def cmd_peer(args) -> int:
         run = PeerRun(cfg, folder, level, min_level, exe, progress=not args.quiet,
                       log=lambda m: print(m, file=sys.stderr))
         code = run.execute(gfs_name)
-    s = json.loads((folder / "summary.json").read_text())
+    s = output.read_json(folder / "summary.json", "summary")
     print(f"gerris {s['status']}: {s['diagnostics_rows']} diagnostics rows, "
           f"{len(s['interface_times'])} interfaces, {s['wall_s']:.1f} s wall"
           + (f", {s['cells_mean']} cells on average" if s.get("cells_mean") else "")

@@ -8,7 +8,6 @@ analyze`` and the sweep table.
 from __future__ import annotations
 
 import inspect
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,11 +67,7 @@ class MemberData:
 def _read_json(path) -> dict:
     """A JSON record (summary.json, logs/NAME.json), or {} if absent or unreadable (a
     member without a summary has the status "missing")."""
-    try:
-        data = json.loads(output.read_text(path, "JSON record"))
-        return data if isinstance(data, dict) else {}
-    except ValueError:          # (output.DataError is one)
-        return {}
+    return output.read_json_record(path) or {}
 
 
 def member_data(st: StudyRun, m) -> MemberData:

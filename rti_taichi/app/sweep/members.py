@@ -20,6 +20,7 @@ from typing import Any
 
 from ...config import (ConfigError, check_name, load_config, packaged, parse_override,
                        plain_name, read_yaml)
+from ...io import output
 
 SWEEP_KEYS = ("name", "base", "base_config", "grid", "members")
 SUCCESS = ("completed", "stopped_at_wall")
@@ -360,11 +361,7 @@ def config_differences(stored: dict, expected: dict, prefix: str = "") -> list[s
 def _read_json(path: Path) -> dict | None:
     """The JSON mapping in ``path``; None if absent, unreadable or not a mapping (a
     damaged record reads as no record)."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
+    return output.read_json_record(path)
 
 
 def member_state(run_dir: Path, expected: dict | None) -> tuple[str, str]:
