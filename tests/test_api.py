@@ -260,3 +260,33 @@ def test_a_callback_that_is_not_callable_is_refused_before_any_folder(tmp_path):
     with pytest.raises(TypeError, match="on_frame must be callable"):
         rti_taichi.run("demo", tmp_path / "r", on_frame=5)
     assert not (tmp_path / "r").exists()
+
+
+THREAD_SCRIPT = textwrap.dedent("""
+    import json, sys, threading
+    import rti_taichi
+    ov = json.loads(sys.argv[1])
+    out = {}
+    def first():
+        out["first"] = rti_taichi.run(None, "runs/a", overrides=ov, render=False).status
+    t = threading.Thread(target=first)
+    t.start(); t.join()
+    try:
+        rti_taichi.run(None, "runs/b", overrides=dict(ov, **{"resolution.nx": 20}), render=False)
+    except RuntimeError as exc:
+        out["second"] = str(exc)
+    print(json.dumps(out))
+""")
+
+
+def test_a_run_on_another_thread_than_taichis_is_refused_clearly(tmp_path):
+    """Taichi's runtime builds fields only on the thread that started it: a second run
+    of another size on another thread died in an LLVM assertion (status failed); it is
+    refused before any folder, naming the rule."""
+    res = subprocess.run([sys.executable, "-c", THREAD_SCRIPT, json.dumps(TINY)],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["first"] == "completed"
+    assert "started on another thread" in out["second"]
+    assert not (tmp_path / "runs" / "b").exists()

@@ -169,9 +169,14 @@ def run(case_or_config: str | os.PathLike | Mapping | Config | None = None,
     ``rti-taichi run --resume FOLDER`` continues it) or ``diverged`` (see
     ``summary["reason"]``).  ConfigError, RunFolderError and OSError are raised as
     they are."""
-    from ..sph.runtime import threads_from_env
+    global _active
+    from ..sph.runtime import check_thread, threads_from_env
     from .runner import Run, default_run_dir
 
+    check_thread("rti_taichi.run")
+    if _active:
+        raise RuntimeError("rti_taichi.run: another run is going in this process (Taichi's "
+                           "runtime serves one at a time); wait for it to return")
     cfg = load_case(case_or_config, overrides)
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
     for w in validate(cfg):
@@ -190,9 +195,16 @@ def run(case_or_config: str | os.PathLike | Mapping | Config | None = None,
     run_dir = resolve(run_dir)
     observers = [_FrameObserver(on_frame)] if on_frame is not None else []
     with lock:  # the folder is this run's until it ends
-        Run(cfg, run_dir, resume=False, render=render,
-            log=_quiet_log if quiet else print, observers=observers).execute()
+        _active = True
+        try:
+            Run(cfg, run_dir, resume=False, render=render,
+                log=_quiet_log if quiet else print, observers=observers).execute()
+        finally:
+            _active = False
     return load_run(run_dir)
+
+
+_active = False    # a run() is going (set and read on Taichi's one thread)
 
 
 # ======================================================================== results

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 import textwrap
 
 _initialised = False
@@ -66,6 +67,22 @@ def init_taichi(threads: int | None = None) -> None:
     memoise_source_snippets()
     ti.init(**kwargs)
     _initialised = True
+    global owner_thread
+    owner_thread = threading.get_ident()
+
+
+# The thread that started Taichi (threading.get_ident()), or None.  Taichi's LLVM runtime
+# builds new fields only on that thread (it asserts so, deep in llvm_context.cpp), and one
+# runtime serves one simulation at a time.
+owner_thread: int | None = None
+
+
+def check_thread(what: str) -> None:
+    """RuntimeError naming ``what`` if Taichi was started on another thread than this."""
+    if owner_thread is not None and owner_thread != threading.get_ident():
+        raise RuntimeError(f"{what}: Taichi was started on another thread of this process; "
+                           f"run every simulation of a process on that thread, one at a "
+                           f"time (Taichi's runtime is not thread-safe)")
 
 
 def shutdown_taichi() -> bool:
