@@ -66,6 +66,23 @@ def test_limits_and_substep_counts():
     assert lim["stress"] == pytest.approx(two.solver.viscous_coeff * d2.h ** 2 / nu_stress)
 
 
+def test_the_stress_limit_holds_without_substeps():
+    """The explicit (grad v)^T . grad mu part has its own limit also at the default k = 1
+    (it was applied only with sub-steps): at ratio 100 with equal kinematic viscosities
+    its coefficient is 1.96 nu_max, so it sets the step; at the benchmark's 1.8, 0.57."""
+    for ratio, binding in ((100, True), (1.8, False)):
+        cfg = load_config(overrides=[f"case.density_ratio={ratio}", "case.bond=null",
+                                     "case.viscosity_ratio=null"])
+        d, s = cfg.derived(), cfg.solver
+        lim = timestep.limits(d, s, 0.0, 0.0)
+        nu_stress = (d.mu_heavy - d.mu_light) / (0.5 * (d.rho_heavy + d.rho_light))
+        assert lim["stress"] == pytest.approx(s.viscous_coeff * d.h ** 2 / nu_stress)
+        assert (lim["stress"] < lim["viscous"]) == binding
+    divfree = load_config(overrides=["case.density_ratio=100", "case.viscosity_ratio=null",
+                                     "solver.viscous_form=divfree"])
+    assert "stress" not in timestep.limits(divfree.derived(), divfree.solver, 0.0, 0.0)
+
+
 def test_substeps_are_stable_and_accurate_past_the_viscous_limit():
     """Steps of 3x the viscous limit (0.75 h^2/nu, past the explicit bound ~0.52): with
     sub-steps (k = 3) the mode decays as 3x as many steps of the limit do, and as the
@@ -78,11 +95,17 @@ def test_substeps_are_stable_and_accurate_past_the_viscous_limit():
     print(f"\nt = {sub.t:.3f} s: u/u0 sub-stepped {ratio_sub:.7f}, short steps {ratio_ref:.7f},"
           f" exact {exact:.7f}")
     # the sub-steps are the short steps' viscous updates, with the PPE and the neighbour
-    # list once per 3 instead of every sub-step: measured agreement 3.4e-8, held to 5e-8;
-    # both 1.9e-4 from the exact decay at 16 particles across (held to 3e-4)
-    assert abs(ratio_sub / ratio_ref - 1) < 5e-8
+    # list once per 3 instead of every sub-step: measured agreement 1.13e-7, held to
+    # 1.7e-7 (3.4e-8 before the wall condition of 2026-12-22 let the first row keep the
+    # spurious normal velocity, max 1e-5 here, that the old one removed at every step);
+    # both 1.8e-4 from the exact decay at 16 particles across (held to 3e-4)
+    assert abs(ratio_sub / ratio_ref - 1) < 1.7e-7
     assert abs(ratio_sub / exact - 1) < 3e-4
     # the same long steps without sub-steps: the explicit viscous update is unstable, and
-    # the decaying flow speeds up (measured: max speed 3.4 U after 40 steps)
-    fast, _ = _decay(steps=steps, dt_over_limit=3.0)
-    assert fast.max_speed > 2.0
+    # the decaying flow speeds up until the watchdog stops it (particles pushed through
+    # the walls within the 40 steps; before the wall condition of 2026-12-22 held the
+    # first row's normal velocity at zero: max speed 3.4 U after them)
+    from rti_taichi.isph.solver import Diverged
+
+    with pytest.raises(Diverged, match="left the box|max speed"):
+        _decay(steps=steps, dt_over_limit=3.0)

@@ -8,7 +8,8 @@ in seconds; ``h`` is the smoothing length (m).
                allowed (``solver.viscous_substeps``; see below)
     stress     dt <= viscous_coeff h^2 / nu_stress, nu_stress = |mu_h - mu_l| / rho_mean:
                the explicit (grad v)^T . grad mu part of the full stress (viscosity.py),
-               which is not sub-stepped; only with ``viscous_stress: full``
+               which is not sub-stepped; only with ``viscous_stress: full`` and the
+               Morris form (the divfree form carries the stress in its pair term)
     force      dt <= force_coeff sqrt(h / |a|max)                    (body forces)
     capillary  dt <= capillary_coeff sqrt(rho_mean h^3 / (2 pi sigma))  (Brackbill 1992)
     dt_max     an optional cap (``solver.dt_max`` in t*)
@@ -63,7 +64,10 @@ def limits(d, s, max_speed: float, max_acc: float) -> dict:
         lim["cfl"] = s.cfl * h / max_speed
     k = max_substeps(s)
     lim["viscous"] = k * viscous_limit(d, s)
-    if k > 1 and s.viscous_stress == "full":
+    # the explicit stress part is not sub-stepped, and at a density ratio above ~3 with
+    # equal kinematic viscosities its coefficient passes nu_max (ratio 100: 1.96 nu_max):
+    # its limit holds whatever k, for the Morris form that adds it (viscosity.py)
+    if s.viscous_stress == "full" and s.viscous_form == "morris":
         rho_mean = 0.5 * (d.rho_light + d.rho_heavy)
         nu_stress = abs(d.mu_heavy - d.mu_light) / rho_mean
         if nu_stress > 0:
