@@ -203,7 +203,7 @@ def test_dry_run_refuses_what_the_run_refuses(tmp_path):
     mine.mkdir()
     (mine / "notes.txt").write_text("mine\n")
     res = rti("study", "convergence", "--resolutions", "16,20", "--out", str(mine), "--dry-run")
-    assert res.returncode == 2 and "was not created by an rti-taichi sweep" in res.stderr
+    assert res.returncode == 2 and "was not created by an rti-taichi study" in res.stderr
     empty = tmp_path / "new"
     res = rti("study", "convergence", "--resolutions", "16,20", "--out", str(empty), "--dry-run")
     assert res.returncode == 0 and not empty.exists()        # a dry run creates nothing

@@ -101,6 +101,34 @@ def test_base_config_by_packaged_case_name(tmp_path, monkeypatch):
         load_sweep(spec)
 
 
+def test_a_sweep_and_a_study_never_share_a_folder(tmp_path):
+    """Both write sweep.yaml, base.yaml, sweep.csv and sweep.png; a study run into a
+    sweep's folder used to rewrite them (both were marked "sweep").  Each is refused in
+    the other's folder; a study folder of an earlier release (marked "sweep", with its
+    study.json) is still a study's."""
+    from rti_taichi.io.runfolder import RunFolderError, prepare_sweep_folder, write_marker
+
+    sweep_dir, study_dir, old_study = tmp_path / "sw", tmp_path / "st", tmp_path / "old"
+    prepare_sweep_folder(sweep_dir)
+    prepare_sweep_folder(study_dir, kind="study")
+    for d in (sweep_dir, study_dir):
+        (d / "sweep.yaml").write_text("ours\n")
+    with pytest.raises(RunFolderError, match="a sweep folder of rti-taichi, not a study"):
+        prepare_sweep_folder(sweep_dir, kind="study")
+    with pytest.raises(RunFolderError, match="a study folder of rti-taichi, not a sweep"):
+        prepare_sweep_folder(study_dir)
+    assert prepare_sweep_folder(sweep_dir) == sweep_dir.resolve()
+    old_study.mkdir()
+    write_marker(old_study, "sweep")
+    (old_study / "study.json").write_text("{}\n")
+    assert prepare_sweep_folder(old_study, kind="study") == old_study.resolve()
+    with pytest.raises(RunFolderError, match="a study folder"):
+        prepare_sweep_folder(old_study)
+    res = rti("study", "convergence", "--resolutions", "16,20", "--out", str(sweep_dir),
+              "--dry-run")
+    assert res.returncode == 2 and "not a study folder" in res.stderr, res.stderr
+
+
 def test_true_and_1_are_two_values_of_a_grid_and_1_and_1_0_one(tmp_path):
     spec = write_sweep(tmp_path / "g.yaml", tmp_path / "out",
                        grid={"output.video": [True, 1]})

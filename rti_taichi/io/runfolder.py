@@ -85,7 +85,7 @@ def refuse_dangerous(folder: Path, what: str = "output folder") -> None:
 
 def read_marker(folder: Path, kind: str = "run") -> dict | None:
     """The marker's content if ``folder`` is marked as this program's folder of ``kind``
-    (run | peer | sweep | compare | rerender | figures)."""
+    (run | peer | sweep | study | compare | rerender | figures)."""
     path = Path(folder) / MARKER
     try:
         if not stat.S_ISREG(os.lstat(path).st_mode):
@@ -239,7 +239,8 @@ def in_use(run_dir: Path) -> str | None:
 
 
 _KIND_NAMES = {"run": "a run folder", "peer": "a grid solver's (peer) folder",
-               "sweep": "a sweep folder", "compare": "a compare folder",
+               "sweep": "a sweep folder", "study": "a study folder",
+               "compare": "a compare folder",
                "rerender": "a rerender folder", "figures": "a figures folder"}
 
 
@@ -330,22 +331,40 @@ def resolve(run_dir) -> Path:
     return Path(os.path.realpath(expand(run_dir)))
 
 
-def prepare_sweep_folder(folder, check_only: bool = False) -> Path:
-    """A sweep's folder: new, empty, or marked as a sweep folder of this program (whose
-    sweep.yaml, base.yaml and sweep.csv a re-run rewrites); anything else is refused,
-    since those names are common.  Returns the folder, resolved; ``check_only`` (a dry
-    run) creates nothing."""
+def prepare_sweep_folder(folder, check_only: bool = False, kind: str = "sweep") -> Path:
+    """A sweep's (or, ``kind`` "study", a study's) folder: new, empty, or marked as this
+    program's folder of that kind (whose sweep.yaml, base.yaml and sweep.csv a re-run
+    rewrites); anything else is refused, since those names are common, and a sweep is
+    never run into a study's folder nor the other way round (each would rewrite the
+    other's files).  Returns the folder, resolved; ``check_only`` (a dry run) creates
+    nothing."""
     given = expand(folder)
     real = resolve(given)
-    refuse_dangerous(real, "sweep folder")
+    refuse_dangerous(real, f"{kind} folder")
     if real.exists() and not real.is_dir():
-        raise RunFolderError(f"sweep folder {given} exists and is not a folder")
+        raise RunFolderError(f"{kind} folder {given} exists and is not a folder")
     if real.is_dir() and any(real.iterdir()):
-        if read_marker(real, "sweep") is None:
-            raise RunFolderError(f"sweep folder {given} exists and was not created by an "
-                                 f"rti-taichi sweep (no {MARKER}); choose another folder")
-        return real
+        found = _sweep_or_study(real)
+        if found == kind:
+            return real
+        if found is not None:
+            raise RunFolderError(f"{given} is {_KIND_NAMES[found]} of rti-taichi, not "
+                                 f"{_KIND_NAMES[kind]}; choose another folder")
+        raise RunFolderError(f"{kind} folder {given} exists and was not created by an "
+                             f"rti-taichi {kind} (no {MARKER}); choose another folder")
     if not check_only:
         real.mkdir(parents=True, exist_ok=True)
-        write_marker(real, "sweep")
+        write_marker(real, kind)
     return real
+
+
+def _sweep_or_study(folder: Path) -> str | None:
+    """"sweep" or "study" for a folder of this program of that kind, else None.  Before
+    2026-12-22 a study's folder was marked "sweep": one with the study's study.json or
+    report.md and that marker is a study's."""
+    if read_marker(folder, "study") is not None:
+        return "study"
+    if read_marker(folder, "sweep") is not None:
+        earlier_study = any((folder / f).is_file() for f in ("study.json", "report.md"))
+        return "study" if earlier_study else "sweep"
+    return None

@@ -219,7 +219,7 @@ def build(kind: str, folder, base_path, base_overrides: list[str],
                            "(embedded default)", "base_overrides": list(base_overrides),
                            "members": {n: ov for n, ov in members}}, sort_keys=False)
     sw = Sweep(path=folder / "study.yaml", name=f"study-{kind}", folder=folder, base=base,
-               keys=keys, members=mems, text=text)
+               keys=keys, members=mems, text=text, kind="study")
     configs = {}
     for m in mems:
         try:
@@ -254,7 +254,7 @@ def dry_run(st: StudyRun, log=print, peer_plan=None) -> int:
     from ...io.runfolder import prepare_sweep_folder
     from ..sweep import member_state
 
-    prepare_sweep_folder(st.folder, check_only=True)   # what the real run would refuse
+    prepare_sweep_folder(st.folder, check_only=True, kind="study")  # as the real run
     for m in st.members:
         state, why = member_state(m.run_dir, st.configs[m.name].to_dict())
         log(f"{m.name:<24s} {state:<8s} {m.run_dir}  ({st.sources.get(m.name, '')})")

@@ -62,6 +62,7 @@ class Sweep:
     keys: list[str]            # every swept key: grid keys, then keys only members set
     members: list[Member] = field(default_factory=list)
     text: str = ""
+    kind: str = "sweep"        # or "study": the folder's marker (runfolder.prepare_sweep_folder)
 
     def member_config(self, m: Member):
         """The member's validated Config (raises ConfigError for a bad override)."""

@@ -331,7 +331,7 @@ def _prepare(sw: Sweep) -> tuple[Path, Path, list[MemberInfo], object]:
     the folder's lock, taken before anything is written: a second sweep into the same
     folder would rewrite base.yaml under the first one's members and its table."""
     from ...io.runfolder import lock_folder, prepare_sweep_folder
-    folder = prepare_sweep_folder(sw.folder)
+    folder = prepare_sweep_folder(sw.folder, kind=sw.kind)
     lock = lock_folder(folder)
     (folder / "logs").mkdir(exist_ok=True)
     output.write_text(folder / "sweep.yaml", sw.text)
