@@ -295,6 +295,56 @@ def test_7_damaged_newest_checkpoint_falls_back(tmp_path, tiny_run, damage):
     assert (run / "diagnostics.csv").read_text() == (ref / "diagnostics.csv").read_text()
 
 
+def _resigned(json_path, edit):
+    """The checkpoint with ``edit(meta, arrays)`` applied and its checksums made to hold
+    again (a hand-edited or crafted checkpoint: only the values are wrong)."""
+    import hashlib
+
+    from rti_taichi.io import checkpoint
+
+    meta = json.loads(json_path.read_text())
+    z = dict(np.load(json_path.with_suffix(".npz")))
+    edit(meta, z)
+    data = output.npz_bytes(**z)
+    json_path.with_suffix(".npz").write_bytes(data)
+    meta["npz_sha256"] = hashlib.sha256(data).hexdigest()
+    meta.pop("json_sha256", None)
+    meta["json_sha256"] = checkpoint._content_hash(output.json_ready(meta))
+    json_path.write_text(json.dumps(meta))
+
+
+def _ppe_shape(meta, z):
+    meta["ppe"]["shape"] = [3, 3]
+    z["ppe_data"], z["ppe_indices"] = np.ones(3), np.arange(3, dtype=np.int32)
+    z["ppe_indptr"] = np.arange(4, dtype=np.int32)
+
+
+@pytest.mark.parametrize("edit, what", [
+    (_ppe_shape, "PPE matrix shape"),
+    (lambda m, z: m["ppe"].update(steps_since_build="abc"), "ppe.steps_since_build"),
+    (lambda m, z: m["ppe"].update(sparse={"a": 1}), "ppe.sparse"),
+    (lambda m, z: m.update(t=-5.0), "counters"),
+    (lambda m, z: m.update(max_acc=1e308), "max_acc"),
+    (lambda m, z: m.update(max_speed=-1.0), "max_speed"),
+    (lambda m, z: m.update(frame_index=10 ** 15), "frame_index"),
+])
+def test_7_a_checkpoint_with_impossible_values_is_damaged(tmp_path, tiny_run, edit, what):
+    """Checksums that hold do not make a checkpoint's values possible: a PPE of another
+    size, a counter of the wrong type, a negative time, a max_acc of 1e308 (a division
+    by zero in the step count) were tracebacks or a run from t* = -5; each is a damaged
+    checkpoint, passed over for the one before it."""
+    from rti_taichi.io import checkpoint
+
+    run = copy_run(tiny_run, tmp_path / "run")
+    _, newest = checkpoint.listing(run / "checkpoints")[-1]
+    _resigned(newest, edit)
+    with pytest.raises(output.DataError, match=what):
+        checkpoint.load(newest)
+    res = rti("run", "--resume", run, "--set", "time.t_end=0.3")
+    assert res.returncode == 0, res.stderr
+    assert "damaged checkpoint" in res.stdout + res.stderr and "Traceback" not in res.stderr
+
+
 def test_7_no_usable_checkpoint_is_one_line(tmp_path, tiny_run):
     run = copy_run(tiny_run, tmp_path / "run")
     for _, p in checkpoint.listing(run / "checkpoints"):

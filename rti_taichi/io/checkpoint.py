@@ -246,8 +246,14 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
                 m.check_format(full_check=True)
             except (KeyError, ValueError, TypeError):
                 raise DataError(f"{npz}: damaged checkpoint (PPE matrix)") from None
+            # the PPE has one row per particle (a hand-edited shape reached the AMG setup)
+            _need(shape == (n, n), npz, f"PPE matrix shape {shape} for {n} particles")
             matrix = (z["ppe_data"], z["ppe_indices"], z["ppe_indptr"], shape)
         ppe["matrix"] = matrix
+        for key in ("steps_since_build", "last_iterations"):
+            _need(type(ppe.get(key)) is int and ppe[key] >= 0, json_path, f"ppe.{key}")
+        for key in ("sparse", "built_on_matrix"):
+            _need(type(ppe.get(key, True)) is bool, json_path, f"ppe.{key}")
         rows = meta["rows"]
         _need(isinstance(rows, list) and all(isinstance(r, dict) for r in rows), json_path,
               "rows")
@@ -267,8 +273,16 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
             raise
         raise DataError(f"{json_path}: damaged checkpoint (missing or wrong "
                         f"{str(exc)[:80]})") from None
-    _need(state["frame_index"] >= 0 and state["step"] >= 0 and np.isfinite(state["t"]),
-          json_path, "negative or non-finite counters")
+    _need(state["frame_index"] >= 0 and state["step"] >= 0 and np.isfinite(state["t"])
+          and state["t"] >= 0 and state["ppe_failures"] >= 0, json_path,
+          "negative or non-finite counters")
+    # the time step is chosen from these (a max_acc of 1e308 made a step count divide by
+    # zero); the watchdog's own bounds are far below 1e300
+    _need(all(np.isfinite(state[k]) and 0 <= state[k] < 1e300
+              for k in ("max_speed", "max_acc")), json_path, "max_speed / max_acc")
+    # a frame is drawn at a diagnostics row (output.every), never more often
+    _need(state["frame_index"] <= len(state["rows"]), json_path,
+          "frame_index beyond one frame a diagnostics row")
     _need(state["ended"] in ENDINGS, json_path, f"ended: {str(state['ended'])[:40]!r}")
     _need(_NAME.fullmatch(json_path.name) and int(json_path.name[5:13]) == state["step"],
           json_path, "step differs from its name")
