@@ -1,6 +1,7 @@
 """Sweeps: grid expansion, parallel members (local pool and dask), skipping, failures."""
 import csv
 import json
+import shutil
 import math
 import subprocess
 import sys
@@ -215,6 +216,25 @@ def test_dask_sweep_matches_local(local_sweep, tmp_path):
     assert comparable(dask_rows) == comparable(local_rows)   # deterministic solver
     again = rti("sweep", str(spec), "--engine", "dask", "--workers", "2", "-o", str(out))
     assert again.returncode == 0 and again.stdout.count("skipped: already complete") == 4
+
+
+def test_a_log_changed_since_we_wrote_it_is_set_aside_not_truncated(tmp_path):
+    """A user's notes added to a member's log were lost when the member ran again (its
+    log was truncated because it still began as every log does); a log that the
+    manifest lists as it was before is set aside as NAME.earlier-1.log."""
+    spec = write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER)
+    assert rti("sweep", str(spec)).returncode == 0
+    out = tmp_path / "out"
+    (name,) = [p.name for p in out.iterdir() if (p / "summary.json").is_file()]
+    log = out / "logs" / f"{name}.log"
+    with open(log, "a") as f:
+        f.write("\nMY NOTES: keep me\n")
+    shutil.rmtree(out / name)                      # to force the member to run again
+    res = rti("sweep", str(spec))
+    assert res.returncode == 0, res.stdout + res.stderr
+    kept = out / "logs" / f"{name}.earlier-1.log"
+    assert "MY NOTES: keep me" in kept.read_text()
+    assert "MY NOTES" not in log.read_text() and log.read_text().startswith("$ ")
 
 
 def test_a_failing_member_does_not_stop_the_others(tmp_path):

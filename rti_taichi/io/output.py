@@ -509,6 +509,18 @@ def is_own(path) -> bool:
     return (st.st_size, st.st_mtime_ns) in read_manifest(root).get(rel, ())
 
 
+def was_recorded(path) -> bool:
+    """Does the manifest of the run folder holding ``path`` list it at all (as it is
+    now, or as it was when this program last wrote it)?  A recorded file that is no
+    longer :func:`is_own` was changed by someone else since."""
+    path = Path(path)
+    root = owning_run_folder(path)
+    if root is None:
+        return False
+    rel = os.path.relpath(os.path.abspath(path), os.path.abspath(root))
+    return rel in read_manifest(root)
+
+
 def remove_own(path) -> bool:
     """Delete ``path`` if and only if :func:`is_own`; returns whether it was deleted."""
     if is_own(path):

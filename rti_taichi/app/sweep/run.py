@@ -103,8 +103,18 @@ def _open_log(path: Path) -> int:
     name), never over a file that is not ours.  Ours: recorded in the sweep folder's
     manifest, or -- a log whose writer was killed before recording it, or an earlier
     release's, which recorded none -- a regular file that starts as every log does,
-    with the command of a member run."""
+    with the command of a member run.  A log the manifest lists as it was before (changed
+    since, by a killed member or by hand) is set aside, not truncated."""
     output.inside_own_folder(path)
+    if os.path.lexists(path) and not output.is_own(path) and output.was_recorded(path) \
+            and not os.path.islink(path):
+        # ours once, changed since: by a member killed while it wrote, or by someone who
+        # added notes to it.  Not truncated: set aside under the first free name
+        # NAME.earlier-K.log (nothing is lost either way), and a new log begun.
+        k = 1
+        while os.path.lexists(path.with_name(f"{path.stem}.earlier-{k}{path.suffix}")):
+            k += 1
+        os.rename(path, path.with_name(f"{path.stem}.earlier-{k}{path.suffix}"))
     if os.path.lexists(path) and not output.is_own(path):
         try:
             with open(path, "rb") as f:   # (inside_own_folder: not a link)
