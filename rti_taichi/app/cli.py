@@ -157,7 +157,8 @@ def cmd_run(args) -> int:
                            observers=view.observers).execute()
             except OSError as exc:
                 return _fail(f"{_os_message(exc)}; the run stopped, its last checkpoint is "
-                             f"kept: continue with --resume {run_dir}", EXIT_ENVIRONMENT)
+                             f"kept: continue with rti-taichi run --resume {run_dir}",
+                             EXIT_ENVIRONMENT)
         return view.linger(code)
 
 

@@ -115,7 +115,7 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
     """Run the demo into ``out``; returns the run's exit code.  ``observers``: see
     :class:`~rti_taichi.app.runner.Run` (the live view is one)."""
     from ..io.runfolder import prepare_folder
-    from .runner import Run
+    from .runner import EXIT_SIGNAL, Run
     from ..sph.runtime import init_taichi
 
     from ..io.runfolder import RunFolderError, resolve
@@ -137,6 +137,10 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
     with lock:  # the folder is this run's until it ends
         init_taichi()
         code = Run(cfg, out, render=True, log=log, observers=observers).execute()
+        if code in EXIT_SIGNAL.values():      # stopped by a signal before the end
+            log(f"demo: stopped; rti-taichi demo --out {out} starts it again (its GIF and "
+                f"still are made at the end of a demo)")
+            return code
         gif, still = write_gif_and_still(out, cfg, log=log)
     wall = time.perf_counter() - t0
     if gif:

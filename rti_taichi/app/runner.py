@@ -265,7 +265,8 @@ class Run:
         if self.writer is not None:
             self.writer.drain()  # the checkpoint named below is on disk
         ckpt = newest_checkpoint_name(self.run_dir)
-        return ("interrupted", f"signal {name}; continue with --resume {self.run_dir} "
+        return ("interrupted", f"signal {name}; continue with rti-taichi run --resume "
+                               f"{self.run_dir} "
                                f"(from {ckpt or 'no checkpoint'})",
                 EXIT_SIGNAL[self.stop_signal])
 
