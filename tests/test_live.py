@@ -57,6 +57,13 @@ def test_endpoints_with_a_fake_frame(tmp_path):
         assert not re.search(r"https?://|//[a-z0-9.-]+\.[a-z]{2,}/", html, re.I)
         assert "<video" in html and "video.mp4" in html and "<svg" in html
 
+        # DNS rebinding: a page of evil.example pointed at 127.0.0.1 gets nothing; the
+        # names a browser uses for this machine do
+        for host, want in (("evil.example", 403), ("evil.example:80", 403),
+                           (f"localhost:{view.port}", 200), (f"127.0.0.1:{view.port}", 200),
+                           (f"[::1]:{view.port}", 200)):
+            assert _get(base + "state.json", {"Host": host})[0] == want, host
+
         code, _, body = _get(base + "state.json")
         s = json.loads(body)
         assert code == 200 and s["status"] == "starting" and s["frame"] == 0

@@ -415,6 +415,25 @@ def _loopback(host: str) -> bool:
         return False
 
 
+def _host_allowed(header: str | None, bound: str) -> bool:
+    """A request's Host header, for a view bound to a loopback address: localhost or an
+    IP literal.  A web page elsewhere could otherwise point a name it controls at
+    127.0.0.1 (DNS rebinding) and read the run's state, frames and video from the
+    teacher's browser.  A view opened to the network (--host) answers to any name."""
+    if not _loopback(bound):
+        return True
+    if not header:
+        return False
+    name = urlsplit("//" + header.strip()).hostname or ""
+    if name == "localhost" or name.endswith(".localhost"):
+        return True
+    try:
+        ipaddress.ip_address(name)
+        return True
+    except ValueError:
+        return False
+
+
 class _Server(ThreadingHTTPServer):
     daemon_threads = True           # a page's open request never holds the program up
     allow_reuse_port = False        # two live views must never share a port
@@ -484,7 +503,10 @@ class _Handler(BaseHTTPRequestHandler):
         live: LiveView = self.server.live
         live._spent(0.0, requests=1)
         try:
-            if url.path in ("/", "/index.html"):
+            if not _host_allowed(self.headers.get("Host"), live.host):
+                self._send(b"this live view answers to localhost only\n", "text/plain",
+                           HTTPStatus.FORBIDDEN)
+            elif url.path in ("/", "/index.html"):
                 self._send(page(), "text/html; charset=utf-8")
             elif url.path == "/state.json":
                 q = parse_qs(url.query)
