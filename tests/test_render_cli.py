@@ -138,6 +138,15 @@ def test_vorticity_estimate_solid_body_rotation():
     h = dx
     bulk = (x > 3 * h) & (x < 1 - 3 * h) & (y > 3 * h) & (y < 2 - 3 * h)
     np.testing.assert_allclose(w[bulk], 2 * omega, rtol=1e-9)
+    # inside the box (in 0..1 x 0..2, as the lattice is) every particle has one
+    assert np.isfinite(w).all()
+    # a particle far outside (1e300 m: a damaged or diverged frame) has none, and the
+    # others keep theirs (the k-d tree raised a ValueError: a traceback of render)
+    x2, y2 = x.copy(), y.copy()
+    x2[0], y2[0] = 1e300, -1e300
+    w2 = vorticity_estimate(x2, y2, -omega * (y - 1.0), omega * (x - 0.5), 1.0, 2.0, dx)
+    assert np.isnan(w2[0]) and np.allclose(w2[bulk & (np.arange(x.size) > 0)], 2 * omega,
+                                           rtol=1e-9)
 
 
 def test_field_values_from_old_frame_data():

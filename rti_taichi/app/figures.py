@@ -178,8 +178,19 @@ def vorticity_estimate(x, y, vx, vy, width: float, height: float, h: float,
     """
     from ..sph.twins import velocity_gradient_noslip
 
-    g = velocity_gradient_noslip(x, y, vx, vy, width, height, h, periodic)
-    return g[:, 1, 0] - g[:, 0, 1]
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    vx, vy = np.asarray(vx, np.float64), np.asarray(vy, np.float64)
+    # a particle outside the box (a diverged run's last frame) or non-finite has no
+    # vorticity (NaN: drawn as the lowest band) and takes no part in the neighbour search,
+    # which a coordinate of 1e300 m would break
+    inside = (np.isfinite(x) & np.isfinite(y) & np.isfinite(vx) & np.isfinite(vy)
+              & (x >= 0) & (x <= width) & (y >= 0) & (y <= height))
+    out = np.full(x.size, np.nan)
+    if inside.any():
+        g = velocity_gradient_noslip(x[inside], y[inside], vx[inside], vy[inside], width,
+                                     height, h, periodic)
+        out[inside] = g[:, 1, 0] - g[:, 0, 1]
+    return out
 
 
 def field_values(data, field: str, cfg, recorded_field: str | None = None) -> np.ndarray:
