@@ -9,8 +9,10 @@
 
 A particle is an *interface particle* when |grad C~| h exceeds ``interface_threshold``
 (0.1 by default).  Across a sharp colour step the smoothed colour ramps over the support
-(about 4h), so |grad C~| h peaks near 0.25 on the interface; 0.1 keeps the two or three
-rows on each side that carry most of the delta function, and drops the bulk where
+(about 4h): on the lattice (h = dx) |grad C~| h is 0.37 on the row next to the step, 0.12
+on the second and 0.011 on the third, so 0.1 keeps the two rows on each side that carry
+most of the delta function (the second only 20 % above the threshold: in a disordered
+flow it may flicker in and out), and drops the bulk where
 |grad C~| is round-off and its direction is noise.  The curvature uses only the normals of
 interface particles, with the moment matrix of eq. (5) rebuilt over that subset so that
 the divergence stays exact for a linearly varying normal.  That divergence is the

@@ -26,7 +26,8 @@ Thresholds (each: value, the scale it is relative to, why it exists)
 --------------------------------------------------------------------
 ``R_COINCIDENT = 1e-12``  times h.  Below it F takes its r -> 0 limit instead of
     0/0-ish quotients: particles (or a particle and its own mirror, on a wall) that
-    coincide.  The spacing is ~h/1.3, so no real pair is that close.
+    coincide.  The spacing is ~h (solver.h_over_dx = 1 by default), so no real pair is
+    that close.
 ``MOMENT_DET_MIN = 0.05``  times the continuous value 1 of det a (a_ks of eq. (5) is the
     identity on a full support).  Below it the moment matrix is too close to singular
     (a particle with neighbours on too few sides, e.g. flung into a gap) and the
