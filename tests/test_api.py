@@ -234,12 +234,12 @@ def test_a_run_uses_one_blas_thread_when_numpy_came_first(tmp_path):
 
 
 def test_import_leaves_the_importers_blas_alone(tmp_path):
-    """``import rti_taichi`` sets no BLAS thread variable (it used to, so that SciPy's
-    OpenBLAS, loaded later by a notebook, kept one thread for good); the command line
-    does, before NumPy loads."""
+    """``import rti_taichi`` and ``load_case`` set no BLAS thread variable (they used to,
+    so that SciPy's OpenBLAS, loaded later by a notebook, kept one thread for good); the
+    command line does, before NumPy loads."""
     keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
     env = {k: v for k, v in os.environ.items() if k not in keys}
-    code = ("import os, rti_taichi, rti_taichi.config; "
+    code = ("import os, rti_taichi, rti_taichi.config; rti_taichi.load_case('demo'); "
             f"print([os.environ.get(k) for k in {keys!r}]); "
             "import rti_taichi.app.cli; "
             f"print([os.environ.get(k) for k in {keys!r}])")

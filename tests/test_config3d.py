@@ -169,7 +169,7 @@ def test_derived_3d():
 
 # ------------------------------------------------------------ packaged case
 def test_packaged_3d_benchmark_loads_by_name():
-    from rti_taichi.app.cli import case_file
+    from rti_taichi.app.casefile import case_file
 
     assert BENCH3D in packaged.names()
     assert packaged.description(BENCH3D).startswith("The 3-D benchmark")

@@ -496,7 +496,11 @@ def test_8_an_unknown_home_folder_is_one_line(tmp_path, tiny_run):
     for args in (("run", *TINY, "-o", "~nosuchuser/x", "--dry-run"),
                  ("run", "--resume", "~nosuchuser/x"),
                  ("run", *TINY, "--set", "output.dir=~nosuchuser/x"),
-                 ("compare", tiny_run, tiny_run, "-o", "~nosuchuser/c")):
+                 ("compare", tiny_run, tiny_run, "-o", "~nosuchuser/c"),
+                 ("demo", "--out", "~nosuchuser/d"),
+                 ("run", "~nosuchuser/case.yaml", "--dry-run"),
+                 ("peer", "gerris", "~nosuchuser/x", "--dry-run"),
+                 ("study", "bond", "--out", "~nosuchuser/s", "--dry-run")):
         one_line_error(rti(*args, cwd=tmp_path), 2, "no home folder for ~nosuchuser")
     assert not list(tmp_path.iterdir())
 

@@ -63,6 +63,9 @@ def test_endpoints_with_a_fake_frame(tmp_path):
                            (f"localhost:{view.port}", 200), (f"127.0.0.1:{view.port}", 200),
                            (f"[::1]:{view.port}", 200)):
             assert _get(base + "state.json", {"Host": host})[0] == want, host
+        from rti_taichi.app.live import _host_allowed
+        assert not _host_allowed("[::1", "127.0.0.1") and not _host_allowed(None, "::1")
+        assert _host_allowed("evil.example", "0.0.0.0")       # opened to the network
 
         code, _, body = _get(base + "state.json")
         s = json.loads(body)

@@ -147,6 +147,7 @@ def test_a_set_of_a_key_the_study_sets_is_refused(tmp_path):
                          (["density-ratio", "--ratios", "2", "--set",
                            "case.density_ratio=7"], "--ratios"),
                          (["bond", "--set", "case.bond=3"], "--bonds"),
+                         (["bond", "--set", "case={bond: 5}"], "--bonds"),
                          (["bond", "--amplitude", "0.01", "--set",
                            "case.interface.amplitude=0.02"], "--amplitude"),
                          (["convergence", "--set", "resolution.nx=30"], "--resolutions")):

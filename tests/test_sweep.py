@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from rti_taichi.app.sweep import available_cores, load_sweep
+from rti_taichi.io import output
 
 # 16 x 32 particles to t* = 0.3: a few seconds per member, mostly Taichi start-up
 TINY_BASE = {
@@ -119,9 +120,11 @@ def test_a_sweep_and_a_study_never_share_a_folder(tmp_path):
     with pytest.raises(RunFolderError, match="a study folder of rti-taichi, not a sweep"):
         prepare_sweep_folder(study_dir)
     assert prepare_sweep_folder(sweep_dir) == sweep_dir.resolve()
+    (sweep_dir / "report.md").write_text("my notes\n")     # a user's, not a study's
+    assert prepare_sweep_folder(sweep_dir) == sweep_dir.resolve()
     old_study.mkdir()
     write_marker(old_study, "sweep")
-    (old_study / "study.json").write_text("{}\n")
+    output.write_text(old_study / "study.json", "{}\n")       # (this program's)
     assert prepare_sweep_folder(old_study, kind="study") == old_study.resolve()
     with pytest.raises(RunFolderError, match="a study folder"):
         prepare_sweep_folder(old_study)

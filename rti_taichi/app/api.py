@@ -28,6 +28,7 @@ import io
 import math
 import os
 import re
+import threading
 import warnings
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -103,7 +104,7 @@ def load_case(case: str | os.PathLike | Mapping | Config | None = None,
     later ones winning.  Values are Python values (``bond=None``: no surface tension);
     times are in t*, lengths in m, as in the case files.  Raises ConfigError (one line
     naming the key, with a did-you-mean) for an unknown key or a bad value."""
-    from .cli import case_file
+    from .casefile import case_file
 
     pairs = _pairs(overrides, keywords)
     data = overrides_to_dict(pairs) if pairs else None
@@ -140,7 +141,9 @@ def _folder(value, what: str) -> Path:
     if not isinstance(value, (str, os.PathLike)):
         raise TypeError(f"{what}: a folder (str or os.PathLike), got "
                         f"{type(value).__name__} {value!r:.60}")
-    return Path(value).expanduser()
+    from ..io.runfolder import expand_user
+
+    return expand_user(value)
 
 
 def _quiet_log(*_args, **_kwargs):
@@ -169,14 +172,22 @@ def run(case_or_config: str | os.PathLike | Mapping | Config | None = None,
     ``rti-taichi run --resume FOLDER`` continues it) or ``diverged`` (see
     ``summary["reason"]``).  ConfigError, RunFolderError and OSError are raised as
     they are."""
-    global _active
+    # one run at a time (two threads starting at once before Taichi is up: one waits
+    # for nothing, it is refused), on Taichi's thread
+    if not _run_lock.acquire(blocking=False):
+        raise RuntimeError("rti_taichi.run: another run is going in this process (Taichi's "
+                           "runtime serves one at a time); wait for it to return")
+    try:
+        return _run(case_or_config, folder, overrides, overwrite, render, on_frame, quiet)
+    finally:
+        _run_lock.release()
+
+
+def _run(case_or_config, folder, overrides, overwrite, render, on_frame, quiet):
     from ..sph.runtime import check_thread, threads_from_env
     from .runner import Run, default_run_dir
 
     check_thread("rti_taichi.run")
-    if _active:
-        raise RuntimeError("rti_taichi.run: another run is going in this process (Taichi's "
-                           "runtime serves one at a time); wait for it to return")
     cfg = load_case(case_or_config, overrides)
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
     for w in validate(cfg):
@@ -195,16 +206,12 @@ def run(case_or_config: str | os.PathLike | Mapping | Config | None = None,
     run_dir = resolve(run_dir)
     observers = [_FrameObserver(on_frame)] if on_frame is not None else []
     with lock:  # the folder is this run's until it ends
-        _active = True
-        try:
-            Run(cfg, run_dir, resume=False, render=render,
-                log=_quiet_log if quiet else print, observers=observers).execute()
-        finally:
-            _active = False
+        Run(cfg, run_dir, resume=False, render=render,
+            log=_quiet_log if quiet else print, observers=observers).execute()
     return load_run(run_dir)
 
 
-_active = False    # a run() is going (set and read on Taichi's one thread)
+_run_lock = threading.Lock()    # held by the run() that is going
 
 
 # ======================================================================== results

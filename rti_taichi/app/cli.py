@@ -11,7 +11,6 @@ Every command ends in one line on an error, never a traceback (a traceback means
 from __future__ import annotations
 
 import argparse
-import difflib
 import math
 import os
 import sys
@@ -30,6 +29,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from .. import __version__  # noqa: E402
 from ..config import ConfigError, load_config, packaged, parse_override, validate  # noqa: E402
+from .casefile import case_file  # noqa: E402
 
 
 EXIT_USAGE, EXIT_ENVIRONMENT, EXIT_BROKEN_PIPE = 2, 1, 141
@@ -160,27 +160,6 @@ def cmd_run(args) -> int:
                              f"kept: continue with rti-taichi run --resume {run_dir}",
                              EXIT_ENVIRONMENT)
         return view.linger(code)
-
-
-def case_file(arg: str | None) -> str | Path | None:
-    """The case file that ``rti-taichi run ARG`` means: ARG itself if it is a file, else
-    the packaged case of that name (``benchmark``, ``rti_benchmark.yaml``); neither is a
-    ConfigError naming both, with the nearest case name."""
-    if arg is None or Path(arg).expanduser().is_file():
-        return arg
-    try:
-        return packaged.path(arg)
-    except KeyError:
-        pass
-    shown = arg if arg.isprintable() and len(arg) <= 80 else repr(arg[:60]) + "..."
-    key = Path(arg).name
-    key = key[: -len(".yaml")] if key.endswith(".yaml") else key
-    key = key[len("rti_"):] if key.startswith("rti_") else key
-    near = difflib.get_close_matches(key, packaged.names(), n=1)
-    hint = (f"did you mean {near[0]!r}? rti-taichi cases lists them" if near
-            else f"packaged cases: {', '.join(packaged.names())}")
-    raise ConfigError("", f"config file not found: {shown}, and no packaged case has "
-                          f"that name ({hint})")
 
 
 def _add_cases(sub):

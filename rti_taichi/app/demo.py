@@ -118,13 +118,13 @@ def run_demo(out="renders/demo", overwrite: bool = False, quiet: bool = False,
     from .runner import EXIT_SIGNAL, Run
     from ..sph.runtime import init_taichi
 
-    from ..io.runfolder import RunFolderError, resolve
+    from ..io.runfolder import RunFolderError, expand_user, resolve
     from ..sph.runtime import threads_from_env
 
     t0 = time.perf_counter()
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
 
-    out = Path(out).expanduser()
+    out = expand_user(out)
     if out.is_dir() and any(out.iterdir()) and not (overwrite or _is_demo_folder(out)):
         raise RunFolderError(f"{out} exists and is not a demo folder: choose another --out "
                              f"(--overwrite replaces only a folder that rti-taichi wrote)")

@@ -424,7 +424,10 @@ def _host_allowed(header: str | None, bound: str) -> bool:
         return True
     if not header:
         return False
-    name = urlsplit("//" + header.strip()).hostname or ""
+    try:
+        name = urlsplit("//" + header.strip()).hostname or ""
+    except ValueError:          # ("[::1" and the like: not a host name at all)
+        return False
     if name == "localhost" or name.endswith(".localhost"):
         return True
     try:

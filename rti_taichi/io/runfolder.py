@@ -365,6 +365,7 @@ def _sweep_or_study(folder: Path) -> str | None:
     if read_marker(folder, "study") is not None:
         return "study"
     if read_marker(folder, "sweep") is not None:
-        earlier_study = any((folder / f).is_file() for f in ("study.json", "report.md"))
+        # (this program's own files: a user's notes named report.md are not a study)
+        earlier_study = any(output.is_own(folder / f) for f in ("study.json", "report.md"))
         return "study" if earlier_study else "sweep"
     return None

@@ -70,8 +70,9 @@ class VideoWriter:
     Frames must all have the same even height and width (yuv420p); they are passed to
     ffmpeg unchanged (``macro_block_size=2``, so imageio never rescales them).
     ``replace_existing=True`` removes a stale ``video.mp4`` left by an earlier run of
-    this program (only if :func:`rti_taichi.io.output.is_own`) when the writer opens, so
-    that a crash of this run cannot leave the old, complete-looking file in place.
+    this program (only if :func:`rti_taichi.io.output.is_own`) when the encoder has
+    started on the first frame, so that a crash of this run cannot leave the old,
+    complete-looking file in place.
     """
 
     def __init__(self, path, fps: float = 20.0, codec: str = "libx264",
@@ -98,8 +99,7 @@ class VideoWriter:
         self.frame_shape: tuple | None = None
         self.closed = False
         self._writer = None
-        if replace_existing:
-            output.remove_own(self.path)
+        self.replace_existing = replace_existing
         output.remove_own(self.partial_path)
 
     def _open(self):
@@ -108,6 +108,11 @@ class VideoWriter:
         self.tmp_path = output.tmp_path(self.path)
         try:
             self._writer = self._get_writer(iio2)
+            if self.replace_existing:
+                # once a new video is on its way (not before: with no ffmpeg the earlier
+                # one stays), so that a crash of this run cannot leave the old,
+                # complete-looking file in place
+                output.remove_own(self.path)
         except (ImportError, FileNotFoundError, RuntimeError) as exc:
             if isinstance(exc, RuntimeError) and "ffmpeg" not in str(exc).lower():
                 raise

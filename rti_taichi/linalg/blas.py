@@ -27,5 +27,10 @@ def one_blas_thread():
     at a time in a process)."""
     from threadpoolctl import threadpool_limits
 
+    # threadpool_limits caps the libraries loaded when it is entered; SciPy brings its
+    # own OpenBLAS (scipy.linalg, which the PPE's setup uses), loaded here first so that
+    # the cap covers it too (loaded later, in the run, it kept a thread per core)
+    import scipy.linalg  # noqa: F401
+
     with threadpool_limits(limits=1, user_api="blas"):
         yield

@@ -126,9 +126,11 @@ def add_peer_parser(sub) -> None:
 def load_case(arg: str, overrides: list[str]) -> Config:
     """The configuration ``peer gerris ARG`` means: a run folder's config.yaml, a case
     file or a packaged case name."""
-    from ..cli import case_file
+    from ..casefile import case_file
 
-    path = Path(arg).expanduser()
+    from ...io.runfolder import expand_user
+
+    path = expand_user(arg)
     if path.is_dir():
         cfg_path = path / "config.yaml"
         if not cfg_path.is_file():

@@ -155,9 +155,11 @@ def check_sets(sets: Sequence[str], controlled: dict[str, str]) -> None:
     reason) would be overridden without a word: a StudyError naming both."""
     for text in sets:
         key = text.split("=", 1)[0].strip()
-        if key in controlled:
-            raise StudyError(f"--set {text}: the study sets {key} itself "
-                             f"({controlled[key]}); leave it out of --set")
+        # the key itself, or a section holding it (case={bond: 5} sets case.bond)
+        hit = next((k for k in controlled if k == key or k.startswith(key + ".")), None)
+        if hit is not None:
+            raise StudyError(f"--set {text}: the study sets {hit} itself "
+                             f"({controlled[hit]}); leave it out of --set")
 
 
 def common_overrides(base_path, sets, t_end=None, nx=None,
@@ -271,7 +273,9 @@ def execute(study: Study, args: argparse.Namespace, log=print) -> int:
     member complete), else the peer's."""
     if args.workers < 1:
         raise StudyError(f"--workers must be >= 1, got {args.workers}")
-    folder = Path(args.out) if args.out else DEFAULT_ROOT / study.folder
+    from ...io.runfolder import expand_user
+
+    folder = expand_user(args.out) if args.out else DEFAULT_ROOT / study.folder
     st = study.plan(args, folder)
     for name, cfg in st.configs.items():
         if cfg.case.dim != 2:
