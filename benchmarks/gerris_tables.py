@@ -34,7 +34,7 @@ RUNS = {"R60": ["--set", "resolution.nx=60"],
         "R200": ["--set", "resolution.nx=200"]}
 PEERS = {"G6": 6, "G7": 7}
 PAIRS = [("R60", "G7"), ("R60s", "G7"), ("R100", "G6"), ("R100", "G7"), ("R100s", "G7"),
-         ("R200", "G6"), ("R200", "G7")]
+         ("R200", "G6"), ("R200", "G7"), ("G6", "G7")]
 
 
 def _completed(folder: Path) -> bool:
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
 
     rows = []
     for run, peer in PAIRS:
-        if run not in runs:
+        if run not in runs and run not in PEERS:
             continue
         r = compare(work / run, work / peer)
         area4 = [s["area"] for s in r["snapshots"] if abs(s["t_star"] - 4.0) < 1e-6]
