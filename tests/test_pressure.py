@@ -56,17 +56,22 @@ def test_manufactured_pressure_is_recovered():
     assert div_after.max() < 0.25 * div_before
 
 
-def _projected_cellular_flow(nx: int) -> float:
-    """max |v^{n+1} - v| / max |v| after one projection of the cellular flow
-    psi = sin(pi x) sin(pi y / 2) on the 1 x 2 box (divergence-free, v . n = 0 on every
-    wall, slip along them) as both v^n and v* (no increment)."""
+def _projected_cellular_flow(nx: int, no_slip: bool = False) -> float:
+    """max |v^{n+1} - v| / max |v| after one projection of a cellular flow on the 1 x 2
+    box as both v^n and v* (no increment), divergence-free with v . n = 0 on every wall:
+    psi = sin(pi x) sin(pi y / 2) (slip along the walls), or with ``no_slip``
+    psi = sin^2(pi x) sin^2(pi y / 2) (v = 0 on the walls)."""
     sim = make_sim(f"resolution.nx={nx}", "case.density_ratio=1.0",
                    "solver.density_relaxation=0")
     sim.refresh_geometry()
     st, dt = sim.st, 1e-3
     x = st.fluid("x")
-    v = np.stack([0.5 * np.pi * np.sin(np.pi * x[:, 0]) * np.cos(0.5 * np.pi * x[:, 1]),
-                  -np.pi * np.cos(np.pi * x[:, 0]) * np.sin(0.5 * np.pi * x[:, 1])], axis=1)
+    sx, cx = np.sin(np.pi * x[:, 0]), np.cos(np.pi * x[:, 0])
+    sy, cy = np.sin(0.5 * np.pi * x[:, 1]), np.cos(0.5 * np.pi * x[:, 1])
+    if no_slip:
+        v = np.stack([np.pi * sx ** 2 * sy * cy, -2 * np.pi * sx * cx * sy ** 2], axis=1)
+    else:
+        v = np.stack([0.5 * np.pi * sx * cy, -np.pi * cx * sy], axis=1)
     set_vector(st.v, v, st.cap)
     set_vector(st.vstar, v, st.cap)
     boundary.fill_ghost_vstar(st)
@@ -81,13 +86,19 @@ def _projected_cellular_flow(nx: int) -> float:
 def test_projection_keeps_a_divergence_free_flow_at_the_walls():
     """A divergence-free flow with no normal velocity at the walls passes through the
     projection unchanged to the operators' O(dx^2): measured 2.2e-6 and 5.7e-7 of max|v|
-    at 20 and 40 across.  With the Neumann offset on v* (not v* - v^n) and an even copy of
+    at 20 and 40 across (the no-slip flow below: 8.7e-4, 2.4e-4).  With the Neumann offset on v* (not v* - v^n) and an even copy of
     v^n in the ghosts, as before 2026-12-22, the particles next to the walls lost their
     normal velocity: 3.2e-2 and 1.6e-2, first order."""
     coarse, fine = _projected_cellular_flow(20), _projected_cellular_flow(40)
     print(f"\ncellular flow, one projection: {coarse:.2e} (20 across), {fine:.2e} (40)")
     assert coarse < 3.4e-6                # 1.5 x the measured 2.2e-6
     assert coarse / fine > 3.0            # second order (3.9 measured)
+    # a flow that is also no-slip (v = 0 on the walls): 8.7e-4 and 2.4e-4, second order;
+    # the old condition's 4.4e-3 and 1.1e-3 were second order too, 5x larger
+    coarse, fine = (_projected_cellular_flow(n, no_slip=True) for n in (20, 40))
+    print(f"no-slip cellular flow: {coarse:.2e} (20 across), {fine:.2e} (40)")
+    assert coarse < 1.3e-3                # 1.5 x the measured 8.7e-4
+    assert coarse / fine > 3.0            # (3.7 measured)
 
 
 def test_amg_preconditioned_cg_reduces_residual_fast():
