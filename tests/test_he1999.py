@@ -118,7 +118,8 @@ def test_the_tolerance_is_the_tables_height():
 
 @pytest.mark.slow
 def test_he1999_tips_match_the_table(he1999_study):
-    """Measured at nx = 128: spike 0.064 H, bubble 0.0095 H at most, against 0.08 H (96 x
+    """Measured at nx = 128: spike 0.064 H, bubble 0.012 H at most (0.0095 before the wall
+    condition of 2026-12-22), against 0.08 H (96 x
     384: 0.056 / 0.018 H; at 128, cfl 0.2: 0.066 / 0.009, ppe_tol 1e-7: 0.061 / 0.014,
     shifting 0.05: 0.057 / 0.024 H)."""
     out, num = he1999_study
@@ -132,7 +133,8 @@ def test_he1999_tips_match_the_grid_solver(he1999_study):
     128 cells per H (rti_taichi/analysis/data/he1999_gerris.csv, from ``rti-taichi peer
     gerris``), tips measured the table's way, at every 0.25 t* to the end.  Bound: the
     larger of 0.02 H and Gerris' own change from 64 to 128 cells per H (0.0107 H): 0.02 H.
-    Measured with nx = 128: spike 0.015 H (t* = 3.25), bubble 0.018 H (t* = 4.99).
+    Measured with nx = 128: spike 0.0098 H (t* = 3.25), bubble 0.012 H (t* = 4.99); before
+    the wall condition of 2026-12-22, 0.015 and 0.018 H.
 
     The table is reported, not asserted, under the stricter 0.02 H: both solvers put the
     late spike above it by about the same amount (ours 0.064 H, Gerris 0.064 H at
