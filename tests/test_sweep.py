@@ -473,6 +473,22 @@ def test_members_stop_when_the_sweep_is_killed(tmp_path):
     assert json.loads((member / "summary.json").read_text())["status"] == "interrupted"
 
 
+def test_an_unreachable_scheduler_writes_nothing(tmp_path):
+    """--scheduler at an address where nothing listens failed only after the sweep folder
+    was prepared (30 s in); it is refused first, in one line."""
+    pytest.importorskip("dask.distributed")
+    import socket
+
+    with socket.socket() as s:      # a port that was free a moment ago: nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    spec = write_sweep(tmp_path / "s.yaml", tmp_path / "out", grid=ONE_MEMBER)
+    res = rti("sweep", str(spec), "--engine", "dask", "--scheduler", f"tcp://127.0.0.1:{port}")
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert f"nothing answers at 127.0.0.1:{port}" in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
 def test_without_dask_nothing_is_written(tmp_path, monkeypatch):
     from rti_taichi.app.sweep import execute
     from rti_taichi.app.sweep.members import SweepError

@@ -11,6 +11,7 @@ import math
 import os
 import shlex
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -334,6 +335,39 @@ def _check_options(engine, workers, scheduler, threads_per_run) -> None:
             import dask.distributed  # noqa: F401
         except ImportError:
             raise SweepError(NO_DASK) from None
+        if scheduler:
+            _check_reachable(scheduler)
+
+
+# How long the sweep waits for a TCP connection to the scheduler before it refuses to
+# start (s): a scheduler on the network answers in milliseconds; run_dask's own Client
+# then waits up to 30 s for the handshake.
+REACH_TIMEOUT_S = 5.0
+
+
+def _check_reachable(scheduler: str) -> None:
+    """SweepError, before the sweep folder is touched, when nothing listens at the
+    scheduler's address (``tcp://host:port``, or the address in a scheduler file): it
+    used to fail only after the folder was prepared, 30 s in."""
+    from urllib.parse import urlsplit
+
+    address = scheduler
+    if scheduler.endswith(".json") and os.path.isfile(scheduler):
+        record = output.read_json_record(scheduler, "scheduler file") or {}
+        address = str(record.get("address", ""))
+    try:
+        url = urlsplit(address if "://" in address else "tcp://" + address)
+        scheme, host, port = url.scheme, url.hostname, url.port
+    except ValueError:
+        scheme = host = port = None
+    if scheme not in ("tcp", "tls") or not host or not port:
+        return        # another transport (ucx, inproc...): left to dask to judge
+    try:
+        socket.create_connection((host, port), timeout=REACH_TIMEOUT_S).close()
+    except OSError as exc:
+        raise SweepError(f"--scheduler {scheduler}: nothing answers at {host}:{port} "
+                         f"({exc.strerror or type(exc).__name__}); nothing was written") \
+            from None
 
 
 def _prepare(sw: Sweep) -> tuple[Path, Path, list[MemberInfo], object]:
