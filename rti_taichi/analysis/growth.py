@@ -228,13 +228,20 @@ def wall_modes(cfg, weight_tol: float = 1e-4) -> list[tuple[float, complex]]:
 STABLE_SHARE_MAX = 0.05
 
 
-def stable_share(cfg) -> float:
-    """The summed |share| of the initial interface (:func:`wall_modes`) in box modes that
-    are stable in linear theory (0 when every mode grows)."""
+def _box_modes(cfg) -> list[tuple[float, complex, bool]]:
+    """:func:`wall_modes` with each mode's stability in linear theory: [(k_j, w_j,
+    stable)]."""
     d, c = cfg.derived(), cfg.case
-    return float(sum(abs(wj) for kj, wj in wall_modes(cfg)
-                     if not theory.growth_rates(kj, d.gravity, d.rho_light, c.density_ratio,
-                                                d.mu_heavy, d.mu_light, d.sigma)["viscous"] > 0))
+    return [(kj, wj, not theory.growth_rates(kj, d.gravity, d.rho_light, c.density_ratio,
+                                             d.mu_heavy, d.mu_light, d.sigma)["viscous"] > 0)
+            for kj, wj in wall_modes(cfg)]
+
+
+def stable_share(cfg, modes=None) -> float:
+    """The summed |share| of the initial interface (:func:`wall_modes`) in box modes that
+    are stable in linear theory (0 when every mode grows); ``modes``: :func:`_box_modes`
+    if already at hand."""
+    return float(sum(abs(wj) for _, wj, stable in (modes or _box_modes(cfg)) if stable))
 
 
 def reference_curve(cfg, t: np.ndarray, a0: float) -> np.ndarray:
@@ -244,15 +251,15 @@ def reference_curve(cfg, t: np.ndarray, a0: float) -> np.ndarray:
     drag is what it leaves out, and so are the stable box modes if they carry at most
     STABLE_SHARE_MAX of the interface (ValueError beyond)."""
     d, c = cfg.derived(), cfg.case
-    share = stable_share(cfg)
+    modes = _box_modes(cfg)
+    share = stable_share(cfg, modes)
     if share > STABLE_SHARE_MAX:
         raise ValueError(f"box modes that are stable in linear theory carry {share:.1%} of "
                          f"the initial interface (no exact curve for them; at most "
                          f"{STABLE_SHARE_MAX:.0%} are left out)")
     total = np.zeros(np.size(t), dtype=complex)
-    for kj, wj in wall_modes(cfg):
-        if share and not theory.growth_rates(kj, d.gravity, d.rho_light, c.density_ratio,
-                                             d.mu_heavy, d.mu_light, d.sigma)["viscous"] > 0:
+    for kj, wj, stable in modes:
+        if stable:
             continue
         total += wj * theory.interface_amplitude(t, kj, d.gravity, d.rho_heavy, d.rho_light,
                                                  d.mu_heavy, d.mu_light, d.sigma,

@@ -22,10 +22,8 @@ def case_file(arg: str | None) -> str | Path | None:
     except KeyError:
         pass
     shown = arg if arg.isprintable() and len(arg) <= 80 else repr(arg[:60]) + "..."
-    key = Path(arg).name
-    key = key[: -len(".yaml")] if key.endswith(".yaml") else key
-    key = key[len("rti_"):] if key.startswith("rti_") else key
-    near = difflib.get_close_matches(key, packaged.names(), n=1)
+    near = difflib.get_close_matches(packaged.case_name(Path(arg).name), packaged.names(),
+                                     n=1)
     hint = (f"did you mean {near[0]!r}? rti-taichi cases lists them" if near
             else f"packaged cases: {', '.join(packaged.names())}")
     raise ConfigError("", f"config file not found: {shown}, and no packaged case has "

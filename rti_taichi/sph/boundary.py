@@ -26,8 +26,8 @@ were reflected):
   g dt and this is exactly the hydrostatic mirror, so walls hold a fluid at rest.
   (Until 2026-12 the offset used v*_src, so the particles next to a wall had their
   own normal velocity v^n_src . n removed at every step, as if the wall ran through
-  them: a divergence-free flow with v . n = 0 on the walls changed by 0.1 max|v|/3 in
-  one projection at 20 across, first order in dx; tests/test_pressure.py.)
+  them: a divergence-free flow with v . n = 0 on the walls changed by 3.2e-2 of max|v|
+  in one projection at 20 across, first order in dx; tests/test_pressure.py.)
 
 Every kernel here works in 2-D and 3-D (the state's ``dim``): mirrors across the faces,
 and across two or three of them at the edges and corners of a 3-D box.

@@ -43,7 +43,7 @@ def init_taichi(threads: int | None = None) -> None:
     environment variable ``RTI_TAICHI_THREADS``); sweeps use it so that parallel runs
     do not oversubscribe the machine.
     """
-    global _initialised
+    global _initialised, owner_thread
     if _initialised:
         return
     import taichi as ti
@@ -67,7 +67,6 @@ def init_taichi(threads: int | None = None) -> None:
     memoise_source_snippets()
     ti.init(**kwargs)
     _initialised = True
-    global owner_thread
     owner_thread = threading.get_ident()
 
 

@@ -145,11 +145,10 @@ def _adopt_earlier_peer_folder(folder: Path) -> None:
     says Gerris wrote it is marked as the peer folder it is, so that --overwrite may
     replace it (an SPH run, or a folder without that summary, is left as it is)."""
     from ...io.runfolder import read_marker, write_marker
-    from ..sweep.members import _read_json
 
     if read_marker(folder, "run") is None:
         return
-    summary = _read_json(folder / "summary.json") or {}
+    summary = output.read_json_record(folder / "summary.json", "summary") or {}
     if summary.get("solver") == "gerris" and not (folder / "checkpoints").exists():
         write_marker(folder, "peer")
 

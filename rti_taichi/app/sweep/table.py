@@ -83,9 +83,8 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
     # folder is not its result; a summary.json this member's attempt did not write (it
     # was killed) is an earlier session's
     ran = bool(rec) and not rec.get("blocked")
-    summary = _read_json(m.run_dir / "summary.json") \
-        if ran and rec.get("summary_written", True) else None
-    summary = summary if isinstance(summary, dict) else {}
+    summary = (_read_json(m.run_dir / "summary.json")
+               if ran and rec.get("summary_written", True) else None) or {}
     rows = []
     if ran and (m.run_dir / "diagnostics.csv").is_file():
         try:
