@@ -337,6 +337,20 @@ def test_the_studies_refuse_3d_before_anything_runs(tmp_path, study, size):
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize("study", ["convergence", "density-ratio", "he1999", "bond"])
+def test_a_3d_study_at_its_own_resolutions_is_refused_as_3d(tmp_path, study):
+    """At the studies' own resolutions a 3-D member would need tens of GB: the refusal
+    used to be that (a user lowered the resolution, then was refused again, as 3-D);
+    the 3-D one comes first now, named by the study."""
+    res = rti("study", study, "--set", "case.dim=3", "-o", str(tmp_path / "s"), "--dry-run",
+              cwd=tmp_path)
+    assert res.returncode == 2, res.stdout + res.stderr
+    line = error_lines(res)[0]
+    assert "the studies are 2-D" in line and f"study {study}:" in line, line
+    assert "GB" not in line, line
+    assert not (tmp_path / "s").exists()
+
+
 @pytest.mark.parametrize("upper", ["nan", "-1", "1", "inf"])
 def test_analyze_refuses_a_window_that_is_not_a_number_above_1(tmp_path, upper):
     res = rti("analyze", str(tmp_path), "--upper", upper, cwd=tmp_path)

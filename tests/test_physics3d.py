@@ -78,7 +78,10 @@ def _growth(tmp_path, *overrides, t_end=2.5):
     res = subprocess.run([sys.executable, "-m", "rti_taichi", "analyze", str(out)],
                          capture_output=True, text=True, env=ENV, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
-    return json.loads((out / "analysis.json").read_text())
+    a = json.loads((out / "analysis.json").read_text())
+    # the reference's own description (it said "periodic in x" of a 3-D run)
+    assert a["initial_value_reference"].endswith("periodic in x and y"), a
+    return a
 
 
 SLAB = ("case.interface.shape=sin", "case.depth=0.13333333333333333",

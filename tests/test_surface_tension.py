@@ -6,6 +6,8 @@ layout it was validated on, concentric rings (cases.ring_layout).
 Every bound is 1.5x the value measured at 60 across (the README's Validation table
 quotes them), so that a change which makes a claim false fails here.
 """
+import math
+
 import numpy as np
 import pytest
 
@@ -169,3 +171,21 @@ def test_ring_layout_stays_inside_the_box():
         assert sim.d.layout == "rings"
         x = sim.st.fluid("x")
         assert x.min() > 0 and x.max() < 1.0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_laplace_says_why_a_drop_too_coarse_has_no_jump(dim):
+    """A drop no wider than the kernel's support has no particle 3h inside it: the jump
+    is null, and the summary says why (it said nothing) and which law its reference is."""
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0.0, 1.0, size=(2000, dim))
+    r = np.linalg.norm(pts - 0.5, axis=1)
+    arrays = {a: pts[:, k] for k, a in enumerate("xyz"[:dim])}
+    arrays["phase"] = (r < 0.25).astype(np.int32)
+    arrays["p"] = np.where(r < 0.25, 1.0, 0.0)
+    coarse = laplace(arrays, radius=0.25, h=0.1, sigma=1.0)      # 3h = 0.3 > R
+    assert math.isnan(coarse["jump_pa"]) and "raise resolution.nx" in coarse["note"]
+    assert coarse["law"] == ("sigma/R" if dim == 2 else "2 sigma/R")
+    assert coarse["sigma_over_r_pa"] == pytest.approx((dim - 1) / 0.25)
+    fine = laplace(arrays, radius=0.25, h=0.02, sigma=1.0)
+    assert "note" not in fine and fine["jump_pa"] == pytest.approx(1.0)

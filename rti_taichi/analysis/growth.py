@@ -353,7 +353,8 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
         "max_curve_deviation": m["max_curve_deviation"],
         "initial_value_reference": ("exact linear initial-value solution from rest, no-slip "
                                     "top/bottom at the case's depths, "
-                                    + ("periodic in x" if cfg.case.sides == "periodic" else
+                                    + (("periodic in x and y" if cfg.case.dim == 3 else "periodic in x")
+                                       if cfg.case.sides == "periodic" else
                                        "free-slip side walls (their eigenmodes; the no-slip "
                                        "walls' drag is left out)")),
         "initial_value_stable_share": m["initial_value_stable_share"],

@@ -477,8 +477,9 @@ class Run:
                     self._checkpoint(sim)
                 if hit_wall:  # first: the run is over, a resume must not step on
                     status = "stopped_at_wall"
-                    reason = (f"the spike tip reached y = {sim.y_spike:.4f} m, within 2 dx of "
-                              f"the bottom wall, at t* = {sim.t_star:.3f}")
+                    axis = "z" if sim.dim == 3 else "y"   # the vertical
+                    reason = (f"the spike tip reached {axis} = {sim.y_spike:.4f} m, within 2 "
+                              f"dx of the bottom wall, at t* = {sim.t_star:.3f}")
                     break
                 if stop:
                     status, reason, code = self._interrupted()

@@ -30,7 +30,7 @@ from .bounds import (_BYTES_PER_PARTICLE, _FALLBACK_MEMORY, _MAX_PARTICLES, BOUN
                      lattice_points_within, resource_estimate)
 from .errors import ConfigError, _clip, _shown
 from .loading import (_MAX_LIST_ITEMS, _coerce, _unknown, default_config, load_config,
-                      overrides_to_dict, parse_override)
+                      overrides_to_dict, parse_override, requested_value)
 from .names import check_name, plain_name
 from .schema import (ALL_KEYS, CHOICES, LAYOUTS_OF_KIND, CaseConfig, Config, Derived,
                      InterfaceConfig, OutputConfig, ResolutionConfig, SolverConfig,
@@ -46,5 +46,6 @@ __all__ = [
     "check_name", "default_config", "flatten", "ghost_capacity", "interface_wavevector",
     "lattice_counts",
     "lattice_points_within", "load_config", "overrides_to_dict", "parse_override",
-    "plain_name", "read_yaml", "resolve_layout", "resource_estimate", "validate",
+    "plain_name", "read_yaml", "requested_value", "resolve_layout", "resource_estimate",
+    "validate",
 ]

@@ -196,9 +196,8 @@ def _kind_defaults(merged: dict) -> dict:
     return _merge(overrides_to_dict(list(under.items())), merged)
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
-                data: dict | None = None) -> Config:
-    """Defaults <- YAML file (or ``data``) <- ``--set`` overrides, validated."""
+def _merged(path, overrides, data) -> dict:
+    """The YAML file (or ``data``) <- ``--set`` overrides, before the defaults and checks."""
     merged: dict = {}
     if path is not None:
         merged = read_yaml(path)
@@ -209,7 +208,28 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         merged = _merge(merged, data)
     if overrides:
         merged = _merge(merged, overrides_to_dict([parse_override(o) for o in overrides]))
-    merged = _kind_defaults(merged)
+    return merged
+
+
+def requested_value(path: str | Path | None, overrides: list[str] | None, key: str,
+                    default: Any = None) -> Any:
+    """The value the file and the overrides give the dotted ``key``, before any check
+    (``default`` where neither sets it): what a caller refuses on before the checks of
+    the whole configuration speak (a study asked for 3-D is refused as 3-D, not for the
+    memory its largest member would need).  Raises ConfigError as load_config does for
+    an unreadable file or a malformed override."""
+    node: Any = _merged(path, overrides, None)
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return default
+        node = node[part]
+    return node
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
+                data: dict | None = None) -> Config:
+    """Defaults <- YAML file (or ``data``) <- ``--set`` overrides, validated."""
+    merged = _kind_defaults(_merged(path, overrides, data))
     names = {f.name for f in dataclasses.fields(Config)}
     for key in merged:
         if key not in names:

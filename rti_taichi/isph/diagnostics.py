@@ -126,8 +126,17 @@ def laplace(arrays: dict, radius: float, h: float, sigma: float) -> dict:
     jump = (float(arrays["p"][inside].mean() - arrays["p"][outside].mean())
             if inside.any() and outside.any() else math.nan)
     expected = (len(axes) - 1) * sigma / radius
-    return {"jump_pa": jump, "sigma_over_r_pa": expected,
-            "relative_error": jump / expected - 1.0 if expected > 0 else math.nan}
+    # (the key keeps its 2-D name; "law" says which jump it holds)
+    out = {"jump_pa": jump, "sigma_over_r_pa": expected,
+           "law": "sigma/R" if len(axes) == 2 else "2 sigma/R",
+           "relative_error": jump / expected - 1.0 if expected > 0 else math.nan}
+    if not inside.any():
+        out["note"] = (f"no particle lies more than 3h = {reach:.4g} m inside the drop of "
+                       f"radius {radius:.4g} m: raise resolution.nx for a Laplace jump")
+    elif not outside.any():
+        out["note"] = (f"no particle lies more than 3h = {reach:.4g} m outside the drop of "
+                       f"radius {radius:.4g} m: a larger box or a higher resolution.nx")
+    return out
 
 
 def isolated_particles(x, y, phase, h: float, threshold: float = 0.9) -> tuple[int, int]:

@@ -61,7 +61,7 @@ def plan(bonds: Sequence = DEFAULT_BONDS, folder: Path | str = NAME,
         if not amplitude > 0:
             raise StudyError(f"--amplitude must be > 0, got {amplitude}")
         sets.append(f"case.interface.amplitude={float(amplitude)!r}")
-    ov = common_overrides(base_path, sets, t_end, nx)
+    ov = common_overrides(base_path, sets, t_end, nx, what=f"study {NAME}: ")
     members = [("bond=inf" if b is None else f"bond={b:g}", {"case.bond": b}) for b in vals]
     sources = {n: f"{source_name(base_path)} with case.bond="
                   + ("null" if o["case.bond"] is None else fmt(o["case.bond"]))

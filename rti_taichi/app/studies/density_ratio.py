@@ -53,7 +53,8 @@ def plan(ratios: Sequence[float] = DEFAULT_RATIOS, folder: Path | str = "density
         raise StudyError(f"--ratios: every density ratio must be > 1, got {ratios}")
     base_path = config_path(BASE_CASE)
     ov = common_overrides(base_path, sets, t_end, nx,
-                          controlled={"case.density_ratio": "--ratios"})
+                          controlled={"case.density_ratio": "--ratios"},
+                          what=f"study {NAME}: ")
     members, sources = [], {}
     base_dict = load_config(base_path, overrides=ov).to_dict()
     for r in ratios:

@@ -67,7 +67,7 @@ def plan(folder: Path | str = NAME, nx=None, t_end=None, resolutions: Sequence[i
     ov = list(sets)
     if nx is not None:
         ov.append(f"resolution.nx={int(nx)}")
-    cfg = load(base_path, ov)
+    cfg = load(base_path, ov, f"study {NAME}: ")
     if t_end is not None:  # keep the file's snapshot grid, cut at the new end
         if not t_end > 0:
             raise StudyError(f"--t-end must be > 0, got {t_end}")

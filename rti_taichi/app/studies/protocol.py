@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 
 import yaml
 
-from ...config import Config, ConfigError, flatten, load_config
+from ...config import Config, ConfigError, flatten, load_config, requested_value
 from ...io import output
 from ..sweep.members import SweepError
 
@@ -163,7 +163,7 @@ def check_sets(sets: Sequence[str], controlled: dict[str, str]) -> None:
 
 
 def common_overrides(base_path, sets, t_end=None, nx=None,
-                     controlled: dict[str, str] | None = None) -> list[str]:
+                     controlled: dict[str, str] | None = None, what: str = "") -> list[str]:
     """--set, --t-end and --nx as overrides of a case file, with snapshots at whole t*
     (and at the end) and the frame height of the montages; a --set of a key the study
     sets (these, and ``controlled``: the members' keys) is refused."""
@@ -177,14 +177,23 @@ def common_overrides(base_path, sets, t_end=None, nx=None,
         ov.append(f"time.t_end={float(t_end)!r}")
     if nx is not None:
         ov.append(f"resolution.nx={int(nx)}")
-    cfg = load(base_path, ov)
+    cfg = load(base_path, ov, what)
     ov.append(f"output.snapshot_times={yaml_list(whole_times(cfg.time.t_end))}")
     ov.append(f"output.frame_height={FRAME_HEIGHT}")
     return ov
 
 
 def load(base_path, overrides: list[str], what: str = "") -> Config:
-    """The configuration, a bad override as a StudyError."""
+    """The configuration, a bad override as a StudyError; a 3-D one is refused as such
+    first (not for what its resolution would need in 3-D)."""
+    try:
+        dim = requested_value(base_path, overrides, "case.dim", 2)
+    except ConfigError as exc:
+        raise StudyError(f"{what}{exc}") from None
+    if dim == 3:
+        raise StudyError(f"{what}case.dim: 3: the studies are 2-D (their reports read "
+                         f"contours and centre lines, the montages render 2-D; a 3-D grid "
+                         f"of runs: rti-taichi sweep)")
     try:
         return load_config(base_path, overrides=overrides)
     except ConfigError as exc:
