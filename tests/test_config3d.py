@@ -306,8 +306,15 @@ def test_dry_run_of_the_3d_benchmark(tmp_path):
     assert "particles      65536 (32 x 32 x 64)" in text
     d = cfg.derived()
     assert f"light {d.rho_light / 32 ** 3:.5g}, heavy {d.rho_heavy / 32 ** 3:.5g} kg\n" in text
-    est = resource_estimate(cfg)
+    from rti_taichi.render.frame3d import frame_shape
+    shape = frame_shape(d.lengths, cfg.output.frame_height)
+    est = resource_estimate(cfg, shape)
+    # the memory and the disk of the 3-D frames as printed (they were the 2-D layout's,
+    # 576 px wide, next to the printed 1364 px)
     assert f"memory         about {est['memory_bytes'] / 1e6:.0f} MB" in text
+    assert f"({shape[1]} x {shape[0]} px)" in text and shape[1] > 2 * 576
+    assert f"about {est['disk_bytes'] / 1e6:.0f} MB on disk" in text
+    assert est["frame_bytes"] > resource_estimate(cfg)["frame_bytes"]
     env = dict(os.environ, RTI_TAICHI_THREADS="1")
     res = subprocess.run([sys.executable, "-m", "rti_taichi", "run", BENCH3D, "--dry-run"],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)

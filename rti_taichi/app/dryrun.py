@@ -28,11 +28,12 @@ def dry_run_report(cfg: Config) -> str:
     k = timestep.viscous_substeps(d, s, dt_first)
     if k > 1:
         landing += f"; {k} viscous sub-steps"
-    est = resource_estimate(cfg)
-    fh, fw = est["frame_shape"]
+    shape = None
     if d.dim == 3:   # (the config layer knows the 2-D layout only; the 3-D one is here)
         from ..render.frame3d import frame_shape
-        fh, fw = frame_shape(d.lengths, cfg.output.frame_height)
+        shape = frame_shape(d.lengths, cfg.output.frame_height)
+    est = resource_estimate(cfg, shape)
+    fh, fw = est["frame_shape"]
     # a particle's volume is dx^dim: its mass per unit length in 2-D, a mass in 3-D
     volume, mass_unit = d.dx ** d.dim, ("kg/m" if d.dim == 2 else "kg")
     lines = [

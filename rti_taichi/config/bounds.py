@@ -309,9 +309,16 @@ def _physical_memory() -> int:
     return n if n > 0 else _FALLBACK_MEMORY
 
 
-def resource_estimate(cfg: Config) -> dict:
+def resource_estimate(cfg: Config, frame_shape: tuple[int, int] | None = None) -> dict:
     """What a run of ``cfg`` will produce and allocate, from the numbers alone (cheap at
-    any value: nothing proportional to a count is built)."""
+    any value: nothing proportional to a count is built).  ``frame_shape`` (rows,
+    columns): the frame's, where the caller knows it; by default the 2-D renderer's
+    layout of the box (:func:`_frame_shape`), which this layer can compute.  A 3-D frame
+    adds the perspective panel, whose width is the camera's (render.frame3d.frame_shape):
+    2.4x the 2-D layout's columns for the benchmark's box.  Its buffers are small next
+    to a 3-D run's particles (the 3-D benchmark at 32 x 32 x 64: 69 MB of frame buffers,
+    29 MB by the 2-D layout, against 679 MB of particle data), so the validation's memory
+    check takes the 2-D layout, and the dry run passes the 3-D shape."""
     c, s, o = cfg.case, cfg.solver, cfg.output
     dim = 3 if c.dim == 3 else 2
     counts = lattice_counts(cfg)
@@ -325,8 +332,7 @@ def resource_estimate(cfg: Config) -> dict:
     else:
         snapshots = int(math.floor(cfg.time.t_end + TIME_EPS))
     slots = s.neighbour_capacity or _auto_neighbour_slots(s.h_over_dx, dim)
-    # (in 3-D the frame's slab y = depth/2 is width x height, as the 2-D box)
-    frame_h, frame_w = _frame_shape(o.frame_height, c.width, c.height)
+    frame_h, frame_w = frame_shape or _frame_shape(o.frame_height, c.width, c.height)
     pixels = frame_h * frame_w
     per_particle = bytes_per_particle(dim, slots, ghosts / max(particles, 1), s.h_over_dx)
     frame_bytes = pixels * _BYTES_PER_FRAME_PIXEL if o.video else 0
@@ -378,8 +384,10 @@ def _check_resources(cfg: Config, est: dict) -> None:
     need = est["memory_bytes"]
     if need > have:
         h, w = est["frame_shape"]
+        # (a 3-D frame's size is the renderer's: it is not claimed here)
+        frames = f"frames of {w} x {h} px" if dim == 2 else "the frames"
         what = (f"{est['particles']} particles x {est['bytes_per_particle']} B"
-                + (f" + frames of {w} x {h} px" if est["frame_bytes"] else ""))
+                + (f" + {frames}" if est["frame_bytes"] else ""))
         if est["frame_bytes"] > est["particle_bytes"]:
             key = "output.frame_height"
         elif cfg.solver.neighbour_capacity and est["frame_bytes"] + est["particles"] * \
