@@ -92,12 +92,14 @@ def test_projection_keeps_a_divergence_free_flow_at_the_walls():
     coarse, fine = _projected_cellular_flow(20), _projected_cellular_flow(40)
     print(f"\ncellular flow, one projection: {coarse:.2e} (20 across), {fine:.2e} (40)")
     assert coarse < 3.4e-6                # 1.5 x the measured 2.2e-6
+    assert fine < 8.6e-7                  # 1.5 x the measured 5.7e-7
     assert coarse / fine > 3.0            # second order (3.9 measured)
     # a flow that is also no-slip (v = 0 on the walls): 8.7e-4 and 2.4e-4, second order;
     # the old condition's 4.4e-3 and 1.1e-3 were second order too, 5x larger
     coarse, fine = (_projected_cellular_flow(n, no_slip=True) for n in (20, 40))
     print(f"no-slip cellular flow: {coarse:.2e} (20 across), {fine:.2e} (40)")
     assert coarse < 1.3e-3                # 1.5 x the measured 8.7e-4
+    assert fine < 3.6e-4                  # 1.5 x the measured 2.4e-4
     assert coarse / fine > 3.0            # (3.7 measured)
 
 
