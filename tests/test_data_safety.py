@@ -465,6 +465,34 @@ def test_8_a_damaged_frame_stops_a_resume_and_keeps_the_video(tmp_path, tiny_run
         assert (run / "video.mp4").read_bytes() == video, name
 
 
+def _edit_row(run):
+    lines = (run / "diagnostics.csv").read_text().splitlines(keepends=True)
+    lines[3] = lines[3].replace(",", ",hello,", 1)
+    (run / "diagnostics.csv").write_text("".join(lines))
+
+
+@pytest.mark.parametrize("damage,named", [
+    (_edit_row, "diagnostics.csv"),
+    (lambda run: os.truncate(run / "summary.json", 10), "summary.json"),
+    (lambda run: (run / "frames" / "frame_00000.png").unlink(), "frame_00000.png"),
+    (lambda run: (run / "frames" / "frame_00003.png").unlink(), "frame_00003.png"),
+    (lambda run: os.truncate(run / "frames" / "frame_00002.png", 100), "frame_00002.png"),
+])
+def test_8_a_resume_refuses_what_it_would_replace_before_it_steps(tmp_path, tiny_run,
+                                                                  damage, named):
+    """A review found a resume that stepped first and met a changed diagnostics.csv or
+    summary.json, or a damaged frame, only when it wrote: exit 2 after summary.json
+    said "failed" and config.yaml was rewritten, the steps lost; and a run missing
+    frame 0 resumed without frames (its video stale), one missing a later frame
+    encoded a video without it.  Now each is one line before anything is written."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    damage(run)
+    before = fingerprint(run)
+    res = rti("run", "--resume", run, "--quiet", "--set", "time.t_end=0.3")
+    one_line_error(res, 2, named)
+    assert fingerprint(run) == before
+
+
 def test_8_json_records_nested_too_deep_or_not_files(tmp_path, tiny_run):
     """Our JSON records are read by one reader (output.read_json): JSON nested past the
     parser's recursion limit was a RecursionError traceback in four commands, and a FIFO

@@ -28,6 +28,7 @@ exception, i.e. a bug: recorded here, then the traceback).
 """
 from __future__ import annotations
 
+import os
 import re
 import signal
 import threading
@@ -208,9 +209,11 @@ class Run:
         # only complete frames of this run: frame_00000.png ... frame_<n-1>.png.  A kill
         # during a PNG write leaves frame_00012.tmp-<pid>.png, which the glob also sees,
         # and a resumed run rewrites the frames after its checkpoint.
-        frames = [f for f in sorted((self.run_dir / "frames").glob("frame_*.png"))
-                  if re.fullmatch(r"frame_\d{5}\.png", f.name)
-                  and int(f.name[6:11]) < self.frame_index]
+        frames = [self._frame_path(k) for k in range(self.frame_index)]
+        missing = [f for f in frames if not f.is_file()]
+        if missing:   # (a gap made a video with a frame left out, silently)
+            raise output.DataError(f"{missing[0]} is missing ({len(missing)} of the "
+                                   f"{len(frames)} frames): video.mp4 is not re-encoded")
         if frames:
             encode_frames(frames, self.run_dir / "video.mp4", fps=20)
 
@@ -230,6 +233,7 @@ class Run:
         state["rows"] = list(self.table.rows)
         state["frame_index"] = self.frame_index
         state["ended"] = ended
+        state["rendered"] = self.render_enabled
         self._submit(self._write_checkpoint, state)
         sim.timers.output += time.perf_counter() - t0
 
@@ -276,9 +280,12 @@ class Run:
         video).  A run that did not render resumes without frames whatever the flag (it
         says so); one that rendered refuses --no-render.  The first frame is written
         before the first checkpoint (one writer, in order), so a run that rendered has
-        frame 0 on disk."""
-        rendered = state["frame_index"] > 0 and (self.run_dir / "frames" /
-                                                 "frame_00000.png").exists()
+        frame 0 on disk; the checkpoint says so too (``rendered``), and its word is taken
+        (a run whose frame 0 was lost resumed without frames, its video stale), but for
+        a checkpoint of an earlier release, which did not say."""
+        rendered = state.get("rendered")
+        if rendered is None:
+            rendered = state["frame_index"] > 0 and self._frame_path(0).exists()
         if rendered == self.render_enabled:
             return
         if not rendered:
@@ -288,6 +295,50 @@ class Run:
             return
         raise RunFolderError(f"--resume: {self.run_dir} rendered frames: resume it without "
                              f"--no-render, so that its video holds the whole run")
+
+    def _frame_path(self, index: int, data: bool = False) -> Path:
+        name = f"framedata_{index:05d}.npz" if data else f"frame_{index:05d}.png"
+        return self.run_dir / "frames" / name
+
+    def _check_resume_outputs(self, state: dict, ckpt: Path) -> None:
+        """On --resume, before anything is computed or written: every file this session
+        will replace is this program's (a user's or a damaged one is refused now, not
+        after the steps, when summary.json would already say "failed"), and the frames
+        the video is encoded from, 0 .. frame_index - 1, are all there and readable."""
+        from ..io.video import check_frames
+
+        t_star = float(state["t"]) / self.cfg.derived().time_unit
+        later = [t for t in self.cfg.snapshot_times() if t > t_star + schedule.MERGE]
+        targets = [self.run_dir / "diagnostics.csv", self.run_dir / "summary.json"]
+        targets += [self.run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz"
+                    for t in later]
+        if self.cfg.output.vtk and later:
+            from ..io.vtk import snapshot_name
+            targets += [self.run_dir / "vtk" / snapshot_name(t) for t in later]
+            targets.append(self.run_dir / "vtk" / "snapshots.pvd")
+        n = state["frame_index"]
+        if self.render_enabled:
+            targets.append(self.run_dir / "video.mp4")
+            # the frames after the checkpoint, from a session that went on past it
+            frames = self.run_dir / "frames"
+            targets += [f for f in sorted(frames.glob("frame*_*")) if
+                        re.fullmatch(r"frame(data)?_\d{5}\.(png|npz)", f.name)
+                        and int(f.name.split("_")[1][:5]) >= n]
+        for path in targets:
+            if os.path.lexists(path):
+                output.inside_own_folder(path)
+                if not output.is_own(path):
+                    raise RunFolderError(
+                        f"--resume: {path} was not written by rti-taichi, or was changed "
+                        f"since, and the resumed run would replace it: move it away (or put "
+                        f"back the run's own) and resume again")
+        if self.render_enabled:
+            missing = [k for k in range(n) if not self._frame_path(k).is_file()]
+            if missing:
+                raise RunFolderError(f"--resume: {self._frame_path(missing[0])} is missing "
+                                     f"({len(missing)} of the {n} frames before {ckpt.name}"
+                                     f"): the video would lack them")
+            check_frames([self._frame_path(k) for k in range(n)])
 
     def _finished(self, state: dict) -> bool:
         """On --resume: is the run already over (t_end reached, or stopped at the wall at
@@ -377,6 +428,7 @@ class Run:
             self._check_render_matches(state)
             if self._finished(state):
                 return EXIT_OK
+            self._check_resume_outputs(state, ckpt)
         init_taichi()
         sim = self.sim = Simulation(cfg)
         self.frame_index = 0

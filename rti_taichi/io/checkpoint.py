@@ -122,6 +122,8 @@ def save(folder: Path, state: dict, config: dict) -> Path:
             "ppe_failures": int(state["ppe_failures"]), "ppe": ppe_meta,
             "frame_index": int(state["frame_index"]), "rows": state["rows"],
             "ended": state.get("ended"),
+            # whether the run renders frames (None: not said, as before this release)
+            "rendered": state.get("rendered"),
             "config_sha256": identity_hash(config), "config": config}
     # over what the file will hold: write_json stores a NaN (a diagnostics value that
     # could not be computed) as null, and the check is made on the parsed file
@@ -267,6 +269,8 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
                  "frame_index": int(meta["frame_index"]), "config": meta["config"],
                  # absent before this release: None, the run goes on
                  "ended": meta.get("ended"),
+                 # absent before this release: None, told by the frames on disk
+                 "rendered": meta.get("rendered"),
                  "config_sha256": str(meta["config_sha256"])}
     except (KeyError, TypeError, AttributeError, ValueError, OverflowError) as exc:
         if isinstance(exc, DataError):
@@ -284,6 +288,7 @@ def load(json_path: Path, columns: list[str] | None = None) -> dict:
     _need(state["frame_index"] <= len(state["rows"]), json_path,
           "frame_index beyond one frame a diagnostics row")
     _need(state["ended"] in ENDINGS, json_path, f"ended: {str(state['ended'])[:40]!r}")
+    _need(state["rendered"] in (None, True, False), json_path, "rendered")
     _need(_NAME.fullmatch(json_path.name) and int(json_path.name[5:13]) == state["step"],
           json_path, "step differs from its name")
     _need(isinstance(state["config"], dict)

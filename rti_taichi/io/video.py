@@ -204,6 +204,17 @@ def encode_frames(frames: Iterable, path, fps: float = 20.0, **kwargs) -> Path |
     frames = list(frames)
     # every PNG read and checked before the writer removes an earlier video.mp4: a damaged
     # or foreign frame is a DataError naming it, and the earlier video stays
+    check_frames(frames)
+    vw = VideoWriter(path, fps=fps, **kwargs)
+    with vw:
+        for f in frames:
+            vw.write(read_frame(f) if isinstance(f, (str, os.PathLike)) else f)
+    return vw.path if vw.n_frames else None
+
+
+def check_frames(frames: Iterable) -> tuple | None:
+    """The shape of the frames (PNG paths or uint8 arrays), each read: a damaged frame,
+    or one of another size than the first, is a DataError naming it.  None for none."""
     shape = None
     for f in frames:
         a = read_frame(f) if isinstance(f, (str, os.PathLike)) else _as_frame(f)[..., :3]
@@ -213,11 +224,7 @@ def encode_frames(frames: Iterable, path, fps: float = 20.0, **kwargs) -> Path |
             raise output.DataError(f"{f if isinstance(f, (str, os.PathLike)) else 'a frame'}"
                                    f": {a.shape[1]}x{a.shape[0]} px, the first frame is "
                                    f"{shape[1]}x{shape[0]}: not a frame of this video")
-    vw = VideoWriter(path, fps=fps, **kwargs)
-    with vw:
-        for f in frames:
-            vw.write(read_frame(f) if isinstance(f, (str, os.PathLike)) else f)
-    return vw.path if vw.n_frames else None
+    return shape
 
 
 def read_frame(path) -> np.ndarray:
