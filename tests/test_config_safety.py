@@ -181,6 +181,20 @@ def test_non_utf8_file_is_refused_with_the_offset(tmp_path):
     assert f"byte offset {len(head)}" in msg and "0xe9" in msg
 
 
+@pytest.mark.parametrize("char", ["\x00", "\x01", "\x1b", "\x7f"])
+def test_a_control_character_is_one_line_in_a_file_and_in_a_value(tmp_path, char):
+    """PyYAML's reader refuses a control character when the loader is made, which was
+    outside the parser's error handling: a traceback (a fuzzing review's find)."""
+    path = tmp_path / "ctrl.yaml"
+    path.write_text(f"case:\n  kind: r{char}ti\n")
+    with pytest.raises(ConfigError) as err:
+        read_yaml(path)
+    assert str(path) in one_line(err.value) and "unacceptable character" in str(err.value)
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=[f"name=a{char}"])
+    assert err.value.key == "name" and "unacceptable character" in one_line(err.value)
+
+
 def test_utf8_bom_is_accepted(tmp_path):
     path = tmp_path / "bom.yaml"
     path.write_bytes(b"\xef\xbb\xbfcase: {reynolds: 300}\n")
@@ -568,3 +582,28 @@ def test_a_ripple_that_reaches_no_particle_row_is_warned_of():
     assert not warned("resolution.nx=40", "case.interface.amplitude=0.02")   # 0.0125 m
     assert not warned("resolution.nx=16", "case.interface.amplitude=0.02",
                       "case.layout=dithered")
+
+
+@pytest.mark.parametrize("override,key", [("solver.dt_fixed=1e-300", "solver.dt_fixed"),
+                                          ("solver.force_coeff=1e-20", "solver.force_coeff"),
+                                          ("case.reynolds=1e-300", "solver.viscous_coeff")])
+def test_a_run_of_more_steps_than_any_run_takes_is_refused(tmp_path, override, key):
+    """Inside every key's bounds, a fuzzing review found runs that never end (10^21
+    steps: a force_coeff of 1e-20) or break at the first step (dt_fixed = 1e-300 s): the
+    first step is checked against t_end (isph.timestep.MAX_STEPS), before any folder."""
+    from rti_taichi.config import packaged
+    from rti_taichi.isph.timestep import MAX_STEPS, check_step_count
+
+    with pytest.raises(ConfigError) as err:
+        check_step_count(load_config(overrides=[override]))
+    assert err.value.key == key and "steps" in one_line(err.value)
+    res = subprocess.run([sys.executable, "-m", "rti_taichi", "run", "--dry-run", "-o",
+                          str(tmp_path / "x"), "--set", override], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 2 and f"error: {key}:" in res.stderr, res.stderr
+    assert not (tmp_path / "x").exists()
+    # the packaged cases are far below it, and so is a long run with a short fixed step
+    for name in packaged.names():
+        check_step_count(load_config(packaged.path(name)))
+    check_step_count(load_config(overrides=["solver.dt_fixed=1e-6", "time.t_end=50"]))
+    assert 50 / 1e-6 < MAX_STEPS

@@ -190,7 +190,10 @@ def _run(case_or_config, folder, overrides, overwrite, render, on_frame, quiet):
     check_thread("rti_taichi.run")
     cfg = load_case(case_or_config, overrides)
     threads_from_env()  # a bad RTI_TAICHI_THREADS is refused before any folder exists
-    for w in validate(cfg):
+    found = validate(cfg)
+    from ..isph.timestep import check_step_count
+    check_step_count(cfg)
+    for w in found:
         warnings.warn(f"rti-taichi: {w}", stacklevel=2)
     if quiet:
         cfg.output.progress = False

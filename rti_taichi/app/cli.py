@@ -135,6 +135,8 @@ def cmd_run(args) -> int:
             cfg.output.dir = args.output
         run_dir = default_run_dir(cfg)
     warnings = validate(cfg)
+    from ..isph.timestep import check_step_count
+    check_step_count(cfg)
     for w in warnings:
         print(f"rti-taichi: warning: {w}", file=sys.stderr)
     if args.dry_run:

@@ -161,8 +161,10 @@ def _load_yaml(text: str, source: str) -> Any:
     safe tags only, the node graph composed and its expanded size checked before any
     object is constructed, merge keys, no duplicate keys.  Raises ConfigError naming
     ``source``; a duplicate key is the error's key."""
-    loader = _UniqueKeyLoader(text)
+    loader = None
     try:
+        # (inside the try: PyYAML's reader refuses a control character in the constructor)
+        loader = _UniqueKeyLoader(text)
         node = loader.get_single_node()
         if node is None:
             return None
@@ -193,7 +195,8 @@ def _load_yaml(text: str, source: str) -> Any:
     except (ValueError, TypeError, OverflowError) as exc:  # e.g. an int of 5000 digits
         raise ConfigError("", f"cannot read {source}: {_clip(exc)}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def read_yaml(path: str | Path) -> dict:

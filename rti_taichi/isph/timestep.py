@@ -126,3 +126,38 @@ def viscous_substeps(d, s, dt: float) -> int:
         return 1
     return min(max_substeps(s),
                max(1, math.ceil(dt / viscous_limit(d, s) - STEP_COUNT_SLACK)))
+
+
+# The most steps a run may be configured to take, counted at its first step (which the
+# flow only shortens: the speed and the acceleration grow from rest).  The benchmark takes
+# 268 steps at 60x120 and 2000 at 200x400, He et al. at 128x512 ~5000; 1e8 steps are
+# weeks of a 2-D run at its smallest (~35 ms a step at 60x120).  A value inside every
+# key's bounds can still ask for far more (solver.dt_fixed = 1e-300 s, a force_coeff of
+# 1e-20, a Reynolds number of 1e-300): such a run never ends, or breaks at its first
+# step (a 1/dt^2 source overflows), so it is refused before anything is written.
+MAX_STEPS = 1e8
+# the key that sets each limit (what a refusal names), and what else does
+LIMIT_KEYS = {"cfl": ("solver.cfl", ""),
+              "viscous": ("solver.viscous_coeff", "; with case.reynolds"),
+              "stress": ("solver.viscous_coeff", "; with case.reynolds"),
+              "force": ("solver.force_coeff", "; with case.gravity"),
+              "capillary": ("solver.capillary_coeff", "; with case.bond or case.sigma"),
+              "dt_max": ("solver.dt_max", ""), "fixed": ("solver.dt_fixed", "")}
+
+
+def check_step_count(cfg) -> None:
+    """Refuse (ConfigError naming the key of the limit that sets the first step) a
+    configuration whose first step already makes more than :data:`MAX_STEPS` of its
+    t_end."""
+    from ..config import ConfigError
+
+    d, s = cfg.derived(), cfg.solver
+    dt, name = natural_step(d, s, 0.0, d.gravity)
+    t_end = cfg.time.t_end * d.time_unit
+    steps = t_end / dt if dt > 0 else math.inf
+    if steps > MAX_STEPS:
+        key, also = LIMIT_KEYS.get(name, ("solver", ""))
+        what = "the fixed step" if name == "fixed" else f"the {name} limit{also}"
+        raise ConfigError(key, f"the first step is {dt:.3g} s ({what}), so "
+                               f"t_end = {cfg.time.t_end:g} t* takes at least {steps:.3g} "
+                               f"steps, more than the {MAX_STEPS:.0e} a run may take")

@@ -65,9 +65,14 @@ class Sweep:
     kind: str = "sweep"        # or "study": the folder's marker (runfolder.prepare_sweep_folder)
 
     def member_config(self, m: Member):
-        """The member's validated Config (raises ConfigError for a bad override)."""
-        return load_config(data=copy.deepcopy(self.base),
-                           overrides=m.set_args() + [f"name={config_name(m.name)}"])
+        """The member's validated Config (raises ConfigError for a bad override, or
+        for more steps than a run may take: isph.timestep.check_step_count)."""
+        from ...isph.timestep import check_step_count
+
+        cfg = load_config(data=copy.deepcopy(self.base),
+                          overrides=m.set_args() + [f"name={config_name(m.name)}"])
+        check_step_count(cfg)
+        return cfg
 
     def value(self, m: Member, key: str):
         """The member's value of a swept key: its override (``case.bond``, or inside one
