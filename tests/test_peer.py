@@ -525,8 +525,31 @@ def test_compare_refuses_a_row_without_a_finite_time(tmp_path, bad):
     rows = [{"t_star": 0.0, "y_spike": 0.87, "y_bubble": 1.13},
             {"t_star": bad, "y_spike": 0.8, "y_bubble": 1.1}]
     run, peer = pair(tmp_path, peer_rows=rows)
-    with pytest.raises(output.DataError, match=f"line 3 has t_star {float(bad)!r}"):
+    with pytest.raises(output.DataError, match=f"line 3: t_star = {float(bad)!r} is not "
+                                              f"finite"):
         compare.compare(run, peer)
+
+
+@pytest.mark.parametrize("column,bad", [("t_star", "nan"), ("t", "inf")])
+def test_analyze_refuses_a_row_without_a_finite_time(tmp_path, column, bad):
+    """As compare does (analyze fitted such a table with exit 0: a review's find)."""
+    from rti_taichi.analysis.growth import analyze
+
+    run = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "rti_taichi", "run", "--quiet", "--no-render",
+                          "-o", str(run), "--set", "resolution.nx=8",
+                          "--set", "time.t_end=0.3"], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    lines = (run / "diagnostics.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    cells = lines[3].split(",")
+    cells[head.index(column)] = bad
+    lines[3] = ",".join(cells)
+    (run / "diagnostics.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(output.DataError, match=f"line 4: {column} = {float(bad)!r} is not "
+                                              f"finite"):
+        analyze(run, plot=False)
 
 
 @pytest.mark.parametrize("status, words", [

@@ -48,7 +48,7 @@ from scipy.optimize import OptimizeWarning, curve_fit
 from ..io import output
 
 from . import theory
-from ..config import interface_wavevector, load_config
+from ..config import ConfigError, interface_wavevector, load_config
 
 # The cosh fit has two parameters (log A, n); below 5 rows in the window it is not
 # trusted (NaN, and the reason).  A diagnostics.csv with fewer data rows than that can
@@ -326,11 +326,22 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
     return out
 
 
+def load_config_of_run(run_dir: Path):
+    """The configuration in ``run_dir/config.yaml``: a bad one is a DataError naming the
+    file (a ConfigError names only the key, and this file was not the user's argument)."""
+    path = Path(run_dir) / "config.yaml"
+    try:
+        return load_config(path)
+    except ConfigError as exc:
+        text = str(exc)
+        raise output.DataError(text if str(path) in text else f"{path}: {text}") from None
+
+
 def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
     """analysis.json (strict JSON: a number that could not be computed is null, and a
     ``*_why`` key says why) and growth.png of a run folder."""
     run_dir = Path(run_dir)
-    cfg = load_config(run_dir / "config.yaml")            # ConfigError if garbled
+    cfg = load_config_of_run(run_dir)
     # DataError (one line naming the file) if truncated, empty, header-only or a needed
     # column is missing; min_rows: see FIT_MIN_POINTS
     path = run_dir / "diagnostics.csv"
@@ -341,7 +352,7 @@ def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
                                f"{LEGACY_AMPLITUDE_COLUMN}): not this program's table?")
     # read again with the fitted column required: read_csv's own check of its numbers
     rows = output.read_csv(path, required=DIAGNOSTICS_COLUMNS + (column,),
-                           min_rows=FIT_MIN_POINTS)
+                           min_rows=FIT_MIN_POINTS, finite=DIAGNOSTICS_COLUMNS)
     m = measure(cfg, rows, upper)
     result = {
         "run": str(run_dir), "window_rule": m["window_rule"],

@@ -118,38 +118,35 @@ def _times(folder: Path, pattern: re.Pattern, sub: str = "") -> dict[float, str]
 def load_folder(folder, what: str) -> dict:
     """A folder's configuration, tip series and interface times (DataError naming what
     is missing)."""
-    from ..config import ConfigError, load_config
-
     folder = Path(folder)
     if not folder.is_dir():
         raise DataError(f"{what} {folder} not found")
-    try:
-        cfg = load_config(folder / "config.yaml") if (folder / "config.yaml").is_file() \
-            else None
-    except ConfigError as exc:
-        raise DataError(f"{folder / 'config.yaml'}: {exc}") from None
-    if cfg is None:
+    from ..analysis.growth import load_config_of_run
+
+    if not (folder / "config.yaml").is_file():
         raise DataError(f"{folder}: no config.yaml (is it a run folder?)")
+    cfg = load_config_of_run(folder)
     if cfg.case.dim != 2:
         # its interface is a surface (interface_t<T>.ply), not the contours compared here
         raise DataError(f"{what} {folder} is a 3-D run; compare reads 2-D runs only (a 3-D "
                         f"run's interface is interface_t<T>.ply)")
     rows = output.read_csv(folder / "diagnostics.csv",
-                           required=("t_star", "y_spike", "y_bubble"), min_rows=1)
+                           required=("t_star", "y_spike", "y_bubble"), min_rows=1,
+                           finite=("t_star",))
     data = np.array([[r["t_star"], r["y_spike"], r["y_bubble"]] for r in rows], np.float64)
-    bad = np.flatnonzero(~np.isfinite(data[:, 0]))
-    if bad.size:
-        # a row at t* = inf would stretch the interpolation over every other row
-        raise DataError(f"{folder / 'diagnostics.csv'}: line {int(bad[0]) + 2} has t_star "
-                        f"{float(data[bad[0], 0])!r}; every row needs a finite time")
     data = data[np.argsort(data[:, 0], kind="stable")]
     times = set(_times(folder, _INTERFACE)) | set(_times(folder, _SNAPSHOT, "snapshots"))
-    summary = {}
-    if (folder / "summary.json").exists():
-        summary = output.read_json_record(folder / "summary.json", "summary") or {}
+    summary, status = {}, None
+    if os.path.lexists(folder / "summary.json"):
+        summary = output.read_json_record(folder / "summary.json", "summary")
+        status = DAMAGED_SUMMARY if summary is None else summary.get("status")
     return {"folder": folder, "cfg": cfg, "t": data[:, 0], "spike": data[:, 1],
             "bubble": data[:, 2], "times": sorted(times),
-            "solver": summary.get("solver", "rti-taichi"), "status": summary.get("status")}
+            "solver": (summary or {}).get("solver", "rti-taichi"), "status": status}
+
+
+# the status of a side whose summary.json exists but cannot be read
+DAMAGED_SUMMARY = "(damaged)"
 
 
 def interface_of(side: dict, t: float):
@@ -200,6 +197,8 @@ def _upto(tips: dict, key: str, t: float) -> float:
 def _status_words(status) -> str:
     if status is None:
         return "no summary.json (killed, or still running?)"
+    if status == DAMAGED_SUMMARY:
+        return "its summary.json is damaged (not a summary this program wrote)"
     return f"its summary.json says {status!r}, not 'completed'"
 
 

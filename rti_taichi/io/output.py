@@ -375,10 +375,13 @@ def read_json_record(path, what: str = "JSON record") -> dict | None:
         return None
 
 
-def read_csv(path, required: tuple[str, ...] = (), min_rows: int = 0) -> list[dict]:
+def read_csv(path, required: tuple[str, ...] = (), min_rows: int = 0,
+             finite: tuple[str, ...] = ()) -> list[dict]:
     """A table written by :func:`write_csv`, numbers as floats.  DataError (one line
     naming the file) for a missing or truncated file, a missing column, a ragged row,
-    or fewer than ``min_rows`` rows."""
+    a non-number in a ``required`` column or a non-finite one in a ``finite`` column
+    (e.g. the times: a row at t* = inf or NaN would stretch or break every
+    interpolation and fit over the others), or fewer than ``min_rows`` rows."""
     path = Path(path)
     text = read_text(path, "table")
     try:
@@ -405,10 +408,13 @@ def read_csv(path, required: tuple[str, ...] = (), min_rows: int = 0) -> list[di
             except (TypeError, ValueError):
                 conv[key] = v
         out.append(conv)
-    for key in required:
+    for key in required + tuple(c for c in finite if c not in required):
         for k, r in enumerate(out, start=2):
             if not isinstance(r[key], float):
                 raise DataError(f"{path}: line {k}: {key} = {r[key]!r:.40} is not a number")
+            if key in finite and not math.isfinite(r[key]):
+                raise DataError(f"{path}: line {k}: {key} = {r[key]!r} is not finite; every "
+                                f"row needs a finite {key}")
     if len(out) < min_rows:
         raise DataError(f"{path}: {len(out)} data row{'s' if len(out) != 1 else ''}, at "
                         f"least {min_rows} needed")
