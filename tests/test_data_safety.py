@@ -290,7 +290,9 @@ def test_7_damaged_newest_checkpoint_falls_back(tmp_path, tiny_run, damage):
     target.write_bytes(bytes(data))
     res = rti("run", "--resume", run, "--set", "time.t_end=0.3")
     assert res.returncode == 0, res.stderr
-    assert "damaged checkpoint" in res.stdout + res.stderr
+    # a warning, on stderr as every command's (it was on stdout: a review's find)
+    assert "rti-taichi: warning:" in res.stderr and "damaged checkpoint" in res.stderr
+    assert "damaged checkpoint" not in res.stdout
     assert steps[-2][1].name in res.stdout
     assert (run / "diagnostics.csv").read_text() == (ref / "diagnostics.csv").read_text()
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -123,6 +124,15 @@ class Run:
         return Renderer(c.width, c.height, d.dx, d.h, image_height=self.cfg.output.frame_height,
                         right_field=field, value_range=value_range_for(field, meta, c.height),
                         meta=meta)
+
+    def _warn(self, message: str) -> None:
+        """A warning: on stderr, as every command's (``rti-taichi: warning: ...``), when
+        the run logs to stdout (the command line's print); into a caller's own ``log``
+        otherwise (the tests, the demo)."""
+        if self.log is print:
+            print(f"rti-taichi: warning: {message}", file=sys.stderr, flush=True)
+        else:
+            self.log(f"warning: {message}")
 
     # ---------------------------------------------------------------- outputs
     def _frame(self, sim, index: int, arrays: dict, row: dict):
@@ -444,7 +454,7 @@ class Run:
                 raise RunFolderError(f"--resume: {ckpt.name}: its diagnostics rows do not "
                                      f"fit this release's columns ({exc})") from None
             # only now, every check passed: a refused resume leaves the folder as it was
-            checkpoint.set_aside(damaged, ckpt, warn=lambda m: self.log(f"warning: {m}"))
+            checkpoint.set_aside(damaged, ckpt, warn=self._warn)
             self.frame_index = state["frame_index"]
             self.log(f"resuming from {ckpt.name} at t* = {sim.t_star:.4f} (step {sim.step_count})")
         # (re)written on resume too: a resume with --set overrides (a later t_end, another
@@ -577,7 +587,7 @@ class Run:
                  f"({summary['particle_steps_per_s']:.3g} particle-steps/s); "
                  f"outputs in {self.run_dir}")
         if self.ppe_unconverged:
-            self.log(f"warning: the PPE missed its tolerance in {self.ppe_unconverged} "
+            self._warn(f"the PPE missed its tolerance in {self.ppe_unconverged} "
                      f"steps (summary.json: ppe_unconverged_steps)")
         self.summary = summary
         for obs in self.observers:
@@ -597,7 +607,7 @@ class Run:
             a, b = close[0]
             more = f" (and {len(close) - 1} more pairs)" if len(close) > 1 else ""
             step = dt / d.time_unit
-            self.log(f"warning: output times t* = {a:.9g} and {b:.9g} are {b - a:.3g} t* "
+            self._warn(f"output times t* = {a:.9g} and {b:.9g} are {b - a:.3g} t* "
                      f"apart{more}, under {RELAX_STEP_FLOOR:g} of the first time step ({step:.3g} t*): the "
                      f"step between them is that short, and the pressure it writes "
                      f"carries the divergence the step before left, divided by that step "
@@ -622,7 +632,7 @@ class Run:
             else:
                 interface.write_for_snapshot(self.run_dir, t, arrays, self.cfg)
         except Exception as exc:
-            self.log(f"warning: interface_t{time_label(t)}.{suffix} not written "
+            self._warn(f"interface_t{time_label(t)}.{suffix} not written "
                      f"({type(exc).__name__}: {exc})")
 
 
