@@ -607,3 +607,19 @@ def test_a_run_of_more_steps_than_any_run_takes_is_refused(tmp_path, override, k
         check_step_count(load_config(packaged.path(name)))
     check_step_count(load_config(overrides=["solver.dt_fixed=1e-6", "time.t_end=50"]))
     assert 50 / 1e-6 < MAX_STEPS
+
+
+def test_a_list_of_300k_items_is_refused_in_well_under_a_second(tmp_path):
+    """Under the file-size limit, 300 k items took PyYAML 19 s to scan before the node
+    count refused them (a fuzzing review's find); the separators are counted first."""
+    path = tmp_path / "list.yaml"
+    path.write_text("output: {snapshot_times: [" + ",".join(["1"] * 300_000) + "]}\n")
+    with Budget() as b, pytest.raises(ConfigError) as err:
+        read_yaml(path)
+    assert b.seconds < 1.0 and "refusing it" in one_line(err.value)
+    # the packaged files are far below the count
+    from rti_taichi.config import packaged
+    from rti_taichi.config.yaml_loading import _MAX_SEPARATORS
+    for name in packaged.names():
+        text = packaged.path(name).read_text()
+        assert text.count(",") + text.count("-") < _MAX_SEPARATORS / 100, name

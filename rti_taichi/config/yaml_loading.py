@@ -23,6 +23,12 @@ _MAX_FILE_BYTES = 1 << 20
 # what it names -- what the program would hold after construction -- so that a 421-byte
 # "billion laughs" of nested anchors (9^9 nodes expanded) is refused before it exists.
 _MAX_YAML_NODES = 10_000
+# PyYAML's scanner reads ~30 k tokens a second: a list of 300 k items (600 kB, under the
+# size limit) took 19 s to reach the node count above.  Items of a sequence are separated
+# by commas (flow) or begin with dashes (block), so the text's commas and dashes are
+# counted first.  A string can hold them too ("2026-12-22", "-1"), hence the margin: no
+# key takes a value with tens of thousands of them, and a packaged file has at most 50.
+_MAX_SEPARATORS = 4 * _MAX_YAML_NODES
 _UTF8_BOM = b"\xef\xbb\xbf"
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 _VALUE_TAG = "tag:yaml.org,2002:value"   # a plain "=" scalar; PyYAML reads it as a string
@@ -161,6 +167,11 @@ def _load_yaml(text: str, source: str) -> Any:
     safe tags only, the node graph composed and its expanded size checked before any
     object is constructed, merge keys, no duplicate keys.  Raises ConfigError naming
     ``source``; a duplicate key is the error's key."""
+    separators = text.count(",") + text.count("-")
+    if separators > _MAX_SEPARATORS:
+        raise ConfigError("", f"{source}: {separators} commas and dashes, more items than "
+                              f"the {_MAX_YAML_NODES} YAML nodes a file may hold (a case "
+                              f"file has ~75); refusing it")
     loader = None
     try:
         # (inside the try: PyYAML's reader refuses a control character in the constructor)
