@@ -8,7 +8,7 @@ Exports ``REV`` of this repository (``git archive``) into a temporary folder, ru
 default case (the seed paper's benchmark) with ``python -m rti_taichi run --no-render``
 from that folder and from this tree, one after the other, and compares the two
 ``diagnostics.csv``: the largest change of the particle tips (``y_spike``, ``y_bubble``, in
-H) up to each whole t* and at it, and ``div_error`` at t* = 0.5 and at the end, with the
+H, the box width) up to each whole t* and at it, and ``div_error`` at t* = 0.5 and at the end, with the
 steps and the mean CG iterations of each run.  Frames do not change the solution, so they
 are off.  Writes benchmarks/results/<date>_release_diff[_NAME].json.
 
@@ -70,6 +70,8 @@ def compare(base: list[dict], new: list[dict], t_end: float, width: float) -> di
     for k in range(1, int(t_end + 1e-9) + 1):
         upto = [(b, n) for b, n in pairs if b["t_star"] <= k + 1e-9]
         at = [(b, n) for b, n in upto if abs(b["t_star"] - k) < 1e-9]
+        if not at:   # both runs ended before t* = k (stopped at the wall)
+            break
         d = {}
         for col in ("y_spike", "y_bubble"):
             d[f"{col}_max_upto"] = max(abs(n[col] - b[col]) for b, n in upto) / width
@@ -118,7 +120,8 @@ def main(argv=None) -> None:
                   command=" ".join(["python", "benchmarks/release_diff.py", *sys.argv[1:]]),
                   date=_dt.datetime.now().isoformat(timespec="seconds"),
                   load_average=list(os.getloadavg()))
-    print(f"{rev} -> {head}, {args.nx}x{2 * args.nx}, largest |tip change| in H:")
+    print(f"{rev} -> {head}, {args.nx}x{2 * args.nx}, largest |tip change| in H (the box "
+          f"width, {width:g} m):")
     for k, d in result["tips_H"].items():
         print(f"  t* <= {k}: spike {d['y_spike_max_upto']:.4f} bubble {d['y_bubble_max_upto']:.4f}"
               f"   at t* = {k}: spike {d['y_spike_at']:.4f} bubble {d['y_bubble_at']:.4f}")

@@ -914,3 +914,61 @@ def test_resume_renders_as_the_run_did(tmp_path, tiny_run):
     assert res.returncode == 0, res.stderr
     assert "resumes without them" in res.stdout
     assert not (plain / "frames").exists() and not (plain / "video.mp4").exists()
+
+
+def test_8_a_run_that_lost_its_frames_goes_on_with_no_render(tmp_path, tiny_run):
+    """A second reading found the resume check above left a run whose frames were
+    deleted (to save disk) with no way on: refused without --no-render (a frame is
+    missing) and with it (it rendered).  --no-render goes ahead when the frames can no
+    longer make the video, says so on stderr, and leaves video.mp4 as it was; a run
+    with its frames still refuses --no-render."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    video = (run / "video.mp4").read_bytes()
+    shutil.rmtree(run / "frames")
+    res = rti("run", "--resume", run, "--quiet", "--set", "time.t_end=0.3")
+    assert "--no-render" in one_line_error(res, 2, "frame_00000.png is missing")
+    res = rti("run", "--resume", run, "--quiet", "--no-render", "--set", "time.t_end=0.3")
+    assert res.returncode == 0, res.stderr
+    assert "rti-taichi: warning:" in res.stderr and "video.mp4 stays as it was" in res.stderr
+    assert (run / "video.mp4").read_bytes() == video
+    assert json.loads((run / "summary.json").read_text())["t_star_end"] == pytest.approx(0.3)
+    whole = copy_run(tiny_run, tmp_path / "whole")
+    res = rti("run", "--resume", whole, "--quiet", "--no-render", "--set", "time.t_end=0.3")
+    one_line_error(res, 2, "rendered frames")
+
+
+def test_8_a_sweep_resumes_a_member_that_lost_its_frames_without_them(tmp_path, tiny_run):
+    """The sweep's choice for a resumed member is the run's: frames as the checkpoint
+    says, off when they can no longer make the video (it passed --no-render by frame 0
+    alone, which the run then refused)."""
+    from rti_taichi.app.sweep.run import _resume_renders
+
+    assert _resume_renders(tiny_run) == (True, "")
+    run = copy_run(tiny_run, tmp_path / "run")
+    (run / "frames" / "frame_00001.png").unlink()
+    on, why = _resume_renders(run)
+    assert not on and "frame_00001.png is missing" in why
+    quiet = tmp_path / "quiet"
+    assert rti("run", *TINY, "--no-render", "-o", quiet).returncode == 0
+    assert _resume_renders(quiet) == (False, "")
+
+
+def test_8_a_resume_blames_the_file_or_the_set_that_is_wrong(tmp_path, tiny_run):
+    """An error in the run folder's config.yaml names the file (it named only the key);
+    one that only the --set makes (t_end below a snapshot time of the file) names the
+    key, not the file."""
+    run = copy_run(tiny_run, tmp_path / "run")
+    res = rti("run", "--resume", run, "--quiet", "--set", "time.t_end=0.15")
+    line = one_line_error(res, 2, "output.snapshot_times")
+    assert "config.yaml" not in line
+    with open(run / "config.yaml", "a") as f:
+        f.write("bogus_key: 1\n")
+    res = rti("run", "--resume", run, "--quiet")
+    one_line_error(res, 2, str(run / "config.yaml"), "bogus_key")
+
+
+def test_read_csv_names_a_missing_finite_column(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text("a,b\n1,2\n")
+    with pytest.raises(output.DataError, match="no column t_star"):
+        output.read_csv(path, required=("a",), finite=("t_star",))

@@ -48,7 +48,8 @@ from scipy.optimize import OptimizeWarning, curve_fit
 from ..io import output
 
 from . import theory
-from ..config import ConfigError, interface_wavevector, load_config
+from ..config import interface_wavevector
+from ..io.runfolder import load_run_config
 
 # The cosh fit has two parameters (log A, n); below 5 rows in the window it is not
 # trusted (NaN, and the reason).  A diagnostics.csv with fewer data rows than that can
@@ -326,22 +327,11 @@ def measure(cfg, rows: list[dict], upper: float = UPPER, initial_value: bool = T
     return out
 
 
-def load_config_of_run(run_dir: Path):
-    """The configuration in ``run_dir/config.yaml``: a bad one is a DataError naming the
-    file (a ConfigError names only the key, and this file was not the user's argument)."""
-    path = Path(run_dir) / "config.yaml"
-    try:
-        return load_config(path)
-    except ConfigError as exc:
-        text = str(exc)
-        raise output.DataError(text if str(path) in text else f"{path}: {text}") from None
-
-
 def analyze(run_dir: Path, upper: float = UPPER, plot: bool = True) -> dict:
     """analysis.json (strict JSON: a number that could not be computed is null, and a
     ``*_why`` key says why) and growth.png of a run folder."""
     run_dir = Path(run_dir)
-    cfg = load_config_of_run(run_dir)
+    cfg = load_run_config(run_dir)
     # DataError (one line naming the file) if truncated, empty, header-only or a needed
     # column is missing; min_rows: see FIT_MIN_POINTS
     path = run_dir / "diagnostics.csv"

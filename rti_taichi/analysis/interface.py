@@ -172,8 +172,8 @@ def load_or_extract(run_dir, t: float, cfg=None) -> list[np.ndarray] | None:
     if not snap.is_file():
         return None
     if cfg is None:
-        from ..config import load_config
-        cfg = load_config(run_dir / "config.yaml")
+        from ..io.runfolder import load_run_config
+        cfg = load_run_config(run_dir)
     from ..io import output
 
     if cfg.case.dim != 2:   # (y is the depth there; the surface is interface_t<T>.ply)

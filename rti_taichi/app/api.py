@@ -38,7 +38,8 @@ import numpy as np
 from ..config import ALL_KEYS, Config, ConfigError, load_config, validate
 from ..config.loading import _merge, _unknown, overrides_to_dict, parse_override
 from ..io import output
-from ..io.runfolder import RunFolderError, prepare_folder, require_run_folder, resolve
+from ..io.runfolder import (RunFolderError, load_run_config, prepare_folder, require_run_folder,
+                            resolve)
 
 # A video larger than this is linked from the notebook, not embedded in it: base64 makes
 # it a third larger again, and the notebook file carries it.
@@ -345,5 +346,5 @@ def load_run(folder: str | os.PathLike) -> RunResult:
                              f"running, or killed: continue it with rti-taichi run "
                              f"--resume {given})")
     summary = output.read_json(summary_path, "summary")
-    cfg = load_config(real / "config.yaml")
+    cfg = load_run_config(real)
     return RunResult(real, summary, cfg, _columns(real / "diagnostics.csv"))

@@ -128,15 +128,8 @@ def cmd_run(args) -> int:
                 raise ConfigError(key, "cannot change in a resumed run (the checkpoint "
                                        "holds a state of the original case); start a "
                                        "new run instead")
-        given = {parse_override(o)[0] for o in args.overrides}
-        try:
-            cfg = load_config(cfg_path, args.overrides)
-        except ConfigError as exc:
-            if exc.key in given or str(cfg_path) in str(exc):
-                raise
-            # the run folder's file, not an argument the user typed: say which (as
-            # analyze and compare do)
-            raise ConfigError("", f"{cfg_path}: {exc}") from None
+        from ..io.runfolder import load_run_config
+        cfg = load_run_config(run_dir, args.overrides)
     else:
         cfg = load_config(case_file(args.config), args.overrides)
         if args.output:

@@ -121,11 +121,11 @@ def load_folder(folder, what: str) -> dict:
     folder = Path(folder)
     if not folder.is_dir():
         raise DataError(f"{what} {folder} not found")
-    from ..analysis.growth import load_config_of_run
+    from ..io.runfolder import load_run_config
 
     if not (folder / "config.yaml").is_file():
         raise DataError(f"{folder}: no config.yaml (is it a run folder?)")
-    cfg = load_config_of_run(folder)
+    cfg = load_run_config(folder)
     if cfg.case.dim != 2:
         # its interface is a surface (interface_t<T>.ply), not the contours compared here
         raise DataError(f"{what} {folder} is a 3-D run; compare reads 2-D runs only (a 3-D "

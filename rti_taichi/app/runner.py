@@ -216,9 +216,8 @@ class Run:
             self.video_writer = None
             return
         from ..io.video import encode_frames
-        # only complete frames of this run: frame_00000.png ... frame_<n-1>.png.  A kill
-        # during a PNG write leaves frame_00012.tmp-<pid>.png, which the glob also sees,
-        # and a resumed run rewrites the frames after its checkpoint.
+        # the frames of this run by name, frame_00000.png ... frame_<n-1>.png (not a glob:
+        # a resumed run rewrites the frames after its checkpoint, and a gap must show)
         frames = [self._frame_path(k) for k in range(self.frame_index)]
         missing = [f for f in frames if not f.is_file()]
         if missing:   # (a gap made a video with a frame left out, silently)
@@ -288,11 +287,13 @@ class Run:
         """On --resume: frames on (or off) as in the sessions before, or the video would
         hold only some of the run (frames of one session, encoded over the other's
         video).  A run that did not render resumes without frames whatever the flag (it
-        says so); one that rendered refuses --no-render.  The first frame is written
-        before the first checkpoint (one writer, in order), so a run that rendered has
-        frame 0 on disk; the checkpoint says so too (``rendered``), and its word is taken
-        (a run whose frame 0 was lost resumed without frames, its video stale), but for
-        a checkpoint of an earlier release, which did not say."""
+        says so); one that rendered refuses --no-render, unless its frames can no longer
+        make the video (one is missing or damaged): then --no-render is the way on, and
+        video.mp4 stays as it was.  The checkpoint says whether the run renders
+        (``rendered``); for a checkpoint of an earlier release, which did not say, a run
+        that rendered has frame 0 on disk (it is written before the first checkpoint)."""
+        from ..io.video import frames_problem
+
         rendered = state.get("rendered")
         if rendered is None:
             rendered = state["frame_index"] > 0 and self._frame_path(0).exists()
@@ -303,19 +304,24 @@ class Run:
             self.log(f"{self.run_dir} began without frames (--no-render or output.video "
                      f"false): it resumes without them")
             return
+        problem = frames_problem(self.run_dir, state["frame_index"])
+        if problem is not None:
+            self._warn(f"{problem}: the run goes on without frames, as asked (--no-render); "
+                       f"video.mp4 stays as it was")
+            return
         raise RunFolderError(f"--resume: {self.run_dir} rendered frames: resume it without "
                              f"--no-render, so that its video holds the whole run")
 
     def _frame_path(self, index: int, data: bool = False) -> Path:
-        name = f"framedata_{index:05d}.npz" if data else f"frame_{index:05d}.png"
-        return self.run_dir / "frames" / name
+        from ..io.video import frame_path
+        return frame_path(self.run_dir, index, data)
 
     def _check_resume_outputs(self, state: dict, ckpt: Path) -> None:
         """On --resume, before anything is computed or written: every file this session
         will replace is this program's (a user's or a damaged one is refused now, not
         after the steps, when summary.json would already say "failed"), and the frames
         the video is encoded from, 0 .. frame_index - 1, are all there and readable."""
-        from ..io.video import check_frames
+        from ..io.video import frames_problem
 
         t_star = float(state["t"]) / self.cfg.derived().time_unit
         later = [t for t in self.cfg.snapshot_times() if t > t_star + schedule.MERGE]
@@ -343,12 +349,11 @@ class Run:
                         f"since, and the resumed run would replace it: move it away (or put "
                         f"back the run's own) and resume again")
         if self.render_enabled:
-            missing = [k for k in range(n) if not self._frame_path(k).is_file()]
-            if missing:
-                raise RunFolderError(f"--resume: {self._frame_path(missing[0])} is missing "
-                                     f"({len(missing)} of the {n} frames before {ckpt.name}"
-                                     f"): the video would lack them")
-            check_frames([self._frame_path(k) for k in range(n)])
+            problem = frames_problem(self.run_dir, n)
+            if problem is not None:
+                raise RunFolderError(f"--resume: {problem} before {ckpt.name}: the video "
+                                     f"cannot be made from them; put them back, or resume "
+                                     f"with --no-render (no more frames, video.mp4 as it is)")
 
     def _finished(self, state: dict) -> bool:
         """On --resume: is the run already over (t_end reached, or stopped at the wall at

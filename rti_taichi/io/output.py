@@ -392,7 +392,7 @@ def read_csv(path, required: tuple[str, ...] = (), min_rows: int = 0,
         raise DataError(f"{path}: not a CSV table ({exc})") from None
     if not header:
         raise DataError(f"{path}: empty (no header line)")
-    missing = [c for c in required if c not in header]
+    missing = [c for c in required + tuple(finite) if c not in header]
     if missing:
         raise DataError(f"{path}: no column {', '.join(missing)} (truncated, or not this "
                         f"program's table?)")

@@ -326,6 +326,28 @@ def prepare_folder(run_dir, overwrite: bool, resume: bool, kind: str = "run"):
     return lock_folder(folder)
 
 
+def load_run_config(run_dir, overrides=()):
+    """The configuration of a run folder (its ``config.yaml``, with ``overrides``).  A
+    bad file is a DataError naming it (a ConfigError names only the key, and the file was
+    not what the user typed); an error that the file alone does not have is the
+    overrides', and stays the ConfigError naming their key."""
+    from ..config import ConfigError, load_config
+
+    path = Path(run_dir) / "config.yaml"
+    try:
+        return load_config(path, list(overrides))
+    except ConfigError as exc:
+        if overrides:
+            try:
+                load_config(path)
+            except ConfigError:
+                pass
+            else:
+                raise
+        text = str(exc)
+        raise output.DataError(text if str(path) in text else f"{path}: {text}") from None
+
+
 def resolve(run_dir) -> Path:
     """The folder a run given ``run_dir`` uses: ``~`` expanded, symlinks followed."""
     return Path(os.path.realpath(expand(run_dir)))

@@ -212,6 +212,27 @@ def encode_frames(frames: Iterable, path, fps: float = 20.0, **kwargs) -> Path |
     return vw.path if vw.n_frames else None
 
 
+def frame_path(run_dir, index: int, data: bool = False) -> Path:
+    """A run folder's frame ``index``: frames/frame_<index>.png (``data``: its
+    framedata_<index>.npz)."""
+    name = f"framedata_{index:05d}.npz" if data else f"frame_{index:05d}.png"
+    return Path(run_dir) / "frames" / name
+
+
+def frames_problem(run_dir, n: int) -> str | None:
+    """Why frames 0 .. n - 1 of a run folder cannot make its video (the first missing
+    one, or a damaged one or one of another size), or None when they can."""
+    frames = [frame_path(run_dir, k) for k in range(n)]
+    missing = [f for f in frames if not f.is_file()]
+    if missing:
+        return f"{missing[0]} is missing ({len(missing)} of the {n} frames)"
+    try:
+        check_frames(frames)
+    except output.DataError as exc:
+        return str(exc)
+    return None
+
+
 def check_frames(frames: Iterable) -> tuple | None:
     """The shape of the frames (PNG paths or uint8 arrays), each read: a damaged frame,
     or one of another size than the first, is a DataError naming it.  None for none."""

@@ -135,7 +135,8 @@ def laplace(arrays: dict, radius: float, h: float, sigma: float) -> dict:
                        f"radius {radius:.4g} m: raise resolution.nx for a Laplace jump")
     elif not outside.any():
         out["note"] = (f"no particle lies more than 3h = {reach:.4g} m outside the drop of "
-                       f"radius {radius:.4g} m: a larger box or a higher resolution.nx")
+                       f"radius {radius:.4g} m: a smaller case.drop_radius (a fraction of "
+                       f"the width) or a higher resolution.nx")
     return out
 
 

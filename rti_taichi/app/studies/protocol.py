@@ -183,6 +183,14 @@ def common_overrides(base_path, sets, t_end=None, nx=None,
     return ov
 
 
+def _not_2d(what: str) -> StudyError:
+    # their reports read contours and centre lines (a 3-D run's y is the depth), and the
+    # montages render 2-D
+    return StudyError(f"{what}: the studies are 2-D (their reports read contours and "
+                      f"centre lines, the montages render 2-D; a 3-D grid of runs: "
+                      f"rti-taichi sweep)")
+
+
 def load(base_path, overrides: list[str], what: str = "") -> Config:
     """The configuration, a bad override as a StudyError; a 3-D one is refused as such
     first (not for what its resolution would need in 3-D)."""
@@ -191,9 +199,7 @@ def load(base_path, overrides: list[str], what: str = "") -> Config:
     except ConfigError as exc:
         raise StudyError(f"{what}{exc}") from None
     if dim == 3:
-        raise StudyError(f"{what}case.dim: 3: the studies are 2-D (their reports read "
-                         f"contours and centre lines, the montages render 2-D; a 3-D grid "
-                         f"of runs: rti-taichi sweep)")
+        raise _not_2d(f"{what}case.dim: 3")
     try:
         return load_config(base_path, overrides=overrides)
     except ConfigError as exc:
@@ -237,6 +243,8 @@ def build(kind: str, folder, base_path, base_overrides: list[str],
             configs[m.name] = sw.member_config(m)
         except ConfigError as exc:
             raise StudyError(f"study {kind}: member {m.name}: {exc}") from None
+        if configs[m.name].case.dim != 2:
+            raise _not_2d(f"study {kind}: member {m.name} is 3-D (case.dim: 3)")
     return StudyRun(kind=kind, folder=folder, base_cfg=base_cfg, sweep=sw, configs=configs,
                     sources=sources or {}, options=options or {})
 
@@ -285,12 +293,7 @@ def execute(study: Study, args: argparse.Namespace, log=print) -> int:
     from ...io.runfolder import expand_user
 
     folder = expand_user(args.out) if args.out else DEFAULT_ROOT / study.folder
-    st = study.plan(args, folder)
-    for name, cfg in st.configs.items():
-        if cfg.case.dim != 2:
-            # their reports read contours and centre lines, and the montage renders 2-D
-            raise StudyError(f"study {study.name}: member {name} is 3-D (case.dim: 3); the "
-                             f"studies are 2-D (a 3-D grid of runs: rti-taichi sweep)")
+    st = study.plan(args, folder)   # (a 3-D study is refused there: load and build)
     peer_plan = None
     if study.peer:
         from .peer import plan as plan_peer

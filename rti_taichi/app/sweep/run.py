@@ -422,8 +422,10 @@ def _plan(infos: list[MemberInfo], folder: Path, base_yaml: Path, render: bool):
         if state == "resume":
             # a resumed member renders as its first session did (else its video would
             # hold one session only, and the run refuses): --render is for new members
-            member_render = (m.run_dir / "frames" / "frame_00000.png").exists()
-            if member_render != bool(render):
+            member_render, lost = _resume_renders(m.run_dir)
+            if lost:
+                why += f"; without frames ({lost})"
+            elif member_render != bool(render):
                 why += f"; {'with' if member_render else 'without'} frames, as it began"
         todo.append({"name": m.name, "run_dir": str(m.run_dir), "base_yaml": str(base_yaml),
                      "set_args": m.set_args(), "mode": state, "render": member_render,
@@ -431,6 +433,28 @@ def _plan(infos: list[MemberInfo], folder: Path, base_yaml: Path, render: bool):
                      "record": str(folder / "logs" / f"{m.name}.json"), "why": why,
                      "expected": expected})
     return todo, skipped, conflicts
+
+
+def _resume_renders(run_dir: Path) -> tuple[bool, str]:
+    """(frames on, why not) for the resume of a member: as its newest checkpoint says
+    (``rendered``; an earlier release's: frame 0 on disk), and off when its frames can
+    no longer make the video (the run's own rule: runner._check_render_matches)."""
+    from ...io import checkpoint
+    from ...io.video import frame_path, frames_problem
+
+    try:
+        found = checkpoint.latest(run_dir)
+    except output.DataError:
+        found = None
+    state = found[1] if found else {}
+    rendered = state.get("rendered")
+    if rendered is None:
+        rendered = frame_path(run_dir, 0).exists()
+    if rendered and state:
+        problem = frames_problem(run_dir, state["frame_index"])
+        if problem is not None:
+            return False, problem
+    return bool(rendered), ""
 
 
 def _reporter(sw: Sweep, infos: list[MemberInfo], log):
