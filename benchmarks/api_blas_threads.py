@@ -22,6 +22,8 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from results_file import result_path  # noqa: E402  (benchmarks/ is not a package)
 
 CHILD = '''
 import json, sys, time, contextlib
@@ -61,7 +63,7 @@ def main(argv=None) -> None:
                 runs.append(row)
                 print(f"round {k} {v:22s} wall {row['wall_s']:6.1f} s  CPU {row['cpu_s']:6.1f} s"
                       f"  steps {row['steps']}  load {load:.2f}", flush=True)
-    out = HERE / "results" / f"{_dt.datetime.now():%Y-%m-%d_%H%M%S}_api_blas_threads.json"
+    out = result_path("api_blas_threads")
     out.write_text(json.dumps({"date": _dt.datetime.now().isoformat(timespec="seconds"),
                                "nx": args.nx, "runs": runs}, indent=1))
     print(f"wrote {out}")

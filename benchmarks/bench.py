@@ -33,6 +33,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import peer_gerris  # noqa: E402  (benchmarks/ is not a package)
+from results_file import result_path  # noqa: E402
 
 
 def spike_tips(diagnostics: Path) -> dict:
@@ -170,8 +171,7 @@ def main() -> None:
               "t_end": args.t_end, "render": not args.no_render, "extra": args.extra,
               "case": args.case or "default",
               "runs": rows, "peer": peer}
-    stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S")
-    path = HERE / "results" / f"{stamp}{'_' + args.label if args.label else ''}.json"
+    path = result_path(args.label)
     path.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {path}")
 

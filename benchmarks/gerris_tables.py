@@ -20,13 +20,14 @@ and the area between the two interfaces at t* = 4 (H = 1 m: metres are H).
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from results_file import result_path, stamp as now_stamp  # noqa: E402  (not a package)
 RUNS = {"R60": ["--set", "resolution.nx=60"],
         "R60s": ["--set", "resolution.nx=60", "--set", "solver.pair_density=step"],
         "R100": ["--set", "resolution.nx=100"],
@@ -97,8 +98,8 @@ def main(argv=None) -> int:
               f"{row['d_bubble_t5']:.4f}; area at t* = 4 {row['area_t4']:.3f}", flush=True)
     commit = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"],
                             capture_output=True, text=True).stdout.strip() or "?"
-    stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S")
-    out = HERE / "results" / f"{stamp}_gerris_tables{'_' + args.label if args.label else ''}.json"
+    stamp = now_stamp()
+    out = result_path("gerris_tables", args.label, when=stamp)
     out.write_text(json.dumps({
         "date": stamp, "commit": commit,
         "what": "the README's Gerris tables: compare RUN PEER (max |d| of the diagnostics "

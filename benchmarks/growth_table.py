@@ -22,7 +22,6 @@ change to the solver use a new ``--work``.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import math
 import os
@@ -32,6 +31,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from results_file import result_path, stamp as now_stamp  # noqa: E402  (not a package)
 CASES = {  # name: (packaged case, t_end)
     "benchmark": ("benchmark", 2.5),
     "bo100_r2": ("bo100_r2", 3.0),
@@ -110,8 +111,8 @@ def main(argv=None) -> int:
                       f"{c['ratio_to_viscous']:.3f} of the normal mode | particle sum: "
                       f"{s['ratio_to_initial_value']:.3f}, {100 * s['max_curve_deviation']:.1f} %"
                       f"  ({wall:.0f} s)", flush=True)
-    stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S")
-    path = HERE / "results" / f"{stamp}_growth_table{'_' + args.label if args.label else ''}.json"
+    stamp = now_stamp()
+    path = result_path("growth_table", args.label, when=stamp)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, cwd=HERE).stdout.strip()
     path.write_text(json.dumps(_strict({"date": stamp, "commit": commit,

@@ -31,6 +31,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+from results_file import result_path  # noqa: E402  (benchmarks/ is not a package)
 
 
 def run_default(tree: Path, out: Path, nx: int, t_end: float) -> dict:
@@ -129,8 +131,7 @@ def main(argv=None) -> None:
         print(f"  div_error at {k}: {v['base']:.4g} -> {v['new']:.4g}")
     for name in ("base", "new"):
         print(f"  {name}: {result[name]}")
-    stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S")
-    path = HERE / "results" / f"{stamp}_release_diff{'_' + args.label if args.label else ''}.json"
+    path = result_path("release_diff", args.label)
     path.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {path}")
 

@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from results_file import result_path  # noqa: E402  (benchmarks/ is not a package)
 CMD = ["-m", "rti_taichi", "run", "--quiet", "--no-render", "--set", "time.t_end=0.05",
        "--set", "resolution.nx=20"]
 
@@ -79,7 +81,7 @@ def main() -> None:
              for name in trees}
     print("means: " + ", ".join(f"{k} {v:.2f} s" for k, v in means.items())
           + f"; new/base {means['new'] / means['base']:.3f}")
-    out = HERE / "results" / f"{time.strftime('%Y-%m-%d_%H%M%S')}_{args.label}.json"
+    out = result_path(args.label)
     out.write_text(json.dumps({
         "date": time.strftime("%Y-%m-%dT%H:%M:%S"), "label": args.label,
         "command": "python " + " ".join(CMD) + " -o DIR",

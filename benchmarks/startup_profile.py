@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from results_file import result_path  # noqa: E402  (benchmarks/ is not a package)
 
 CHILD = r"""
 import atexit, json, sys, time
@@ -172,7 +174,7 @@ def main() -> None:
             d.update(round=r, tree=str(tree), frames=args.frames)
             show(f"round {r} {tree}", d)
             runs.append(d)
-    out = HERE / "results" / f"{time.strftime('%Y-%m-%d_%H%M%S')}_{args.label}.json"
+    out = result_path(args.label)
     out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%S"),
                                "label": args.label, "runs": runs}, indent=1))
     print(f"wrote {out}")

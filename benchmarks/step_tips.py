@@ -38,6 +38,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from results_file import result_path  # noqa: E402  (benchmarks/ is not a package)
 CRITERION_H = 0.003     # issue 16, item 3 (H = 1 m in the benchmark)
 
 
@@ -136,9 +138,7 @@ def main() -> None:
                   + " ".join(f"{t}: {v:.4f}" for t, v in diffs.items())
                   + f"; within {CRITERION_H} H at t* <= 4: {r['within_criterion']}")
         result["runs"] += rows
-    name = _dt.datetime.now().strftime("%Y-%m-%d_%H%M%S") + "_step_tips" + (
-        f"_{args.label}" if args.label else "") + ".json"
-    path = HERE / "results" / name
+    path = result_path("step_tips", args.label)
     path.write_text(json.dumps(result, indent=1))
     print(f"wrote {path}")
 

@@ -10,7 +10,6 @@ of the loop (the phase timers of summary.json), with the file and the load it ra
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 PHASES = ("krylov", "ppe_assembly", "amg_setup", "forces", "neighbours", "correction",
@@ -34,6 +33,9 @@ def rows(paths: list[str]) -> list[str]:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 2:
-        raise SystemExit(__doc__.splitlines()[2].strip())
-    print("\n".join(rows(sys.argv[1:])))
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", nargs="+", metavar="RESULT.json",
+                    help="bench.py result files (benchmarks/results/)")
+    print("\n".join(rows(ap.parse_args().results)))
