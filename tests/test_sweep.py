@@ -511,3 +511,48 @@ def test_members_that_are_the_same_run_are_refused(tmp_path):
     with pytest.raises(SweepError, match="are the same run"):
         load_sweep(write_sweep(tmp_path / "t.yaml", tmp_path / "out", grid={"case.bond": [50]},
                                members=[{"case.bond": 50}]))
+
+
+def test_a_member_refused_at_its_start_shows_no_earlier_numbers(tmp_path):
+    """A review's find: a diverged member whose re-run was refused (a user's file in its
+    folder stops the fresh start's --overwrite) kept the old run's steps and tips in its
+    row next to the new 'failed'.  An attempt that wrote no summary.json shows no
+    measurements."""
+    out = tmp_path / "out"
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"solver.max_speed_factor": [1e-6]},
+                       base=ONE)
+    assert rti("sweep", str(spec)).returncode == 1
+    name = "max_speed_factor=1e-06"
+    before = {r["name"]: r for r in read_table(out / "sweep.csv")}[name]
+    assert before["status"] == "diverged" and before["steps"] not in ("", "nan"), before
+    (out / name / "notes.txt").write_text("mine\n")
+    res = rti("sweep", str(spec))
+    assert res.returncode == 1, res.stdout + res.stderr
+    row = {r["name"]: r for r in read_table(out / "sweep.csv")}[name]
+    assert row["status"] == "failed", row
+    assert row["steps"] == "" and row["t_star_end"] in ("", "nan"), row
+    assert all(row[k] in ("", "nan") for k in row if k.startswith("y_spike_t")), row
+    assert "no result" in row["growth_fit"], row
+    assert (out / name / "notes.txt").read_text() == "mine\n"
+
+
+def test_the_dry_run_says_why_a_member_conflicts(tmp_path):
+    out = tmp_path / "out"
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.bond": [50]}, base=ONE)
+    assert rti("sweep", str(spec)).returncode == 0
+    base = json.loads(json.dumps(ONE))
+    base.setdefault("case", {})["reynolds"] = 301
+    spec = write_sweep(tmp_path / "s.yaml", out, grid={"case.bond": [50]}, base=base)
+    res = rti("sweep", str(spec), "--dry-run")
+    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("bond=50"))
+    assert "conflict" in line and "case.reynolds" in line, line
+
+
+def test_a_run_folder_given_as_the_sweep_folder_is_named_so(tmp_path):
+    run = tmp_path / "run"
+    assert rti("run", "--quiet", "--no-render", "-o", str(run), "--set", "resolution.nx=8",
+               "--set", "time.t_end=0.05").returncode == 0
+    spec = write_sweep(tmp_path / "s.yaml", run, grid={"case.bond": [50]}, base=ONE)
+    res = rti("sweep", str(spec))
+    assert res.returncode == 2 and "is a run folder of rti-taichi, not a sweep folder" \
+        in res.stderr, res.stderr

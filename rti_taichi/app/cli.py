@@ -258,6 +258,8 @@ def cmd_sweep(args) -> int:
             except ConfigError as exc:
                 expected, note = None, f"  (will fail: {exc})"
             state, why = member_state(m.run_dir, expected)
+            if state == "conflict" and why:   # (the run says why; so does its dry run)
+                note = f"  ({why})" + note
             owner = in_use(m.run_dir)
             if owner is not None:
                 state, note = "running", f"  ({owner})" + note

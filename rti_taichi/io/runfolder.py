@@ -366,7 +366,7 @@ def prepare_sweep_folder(folder, check_only: bool = False, kind: str = "sweep") 
     if real.exists() and not real.is_dir():
         raise RunFolderError(f"{kind} folder {given} exists and is not a folder")
     if real.is_dir() and any(real.iterdir()):
-        found = _sweep_or_study(real)
+        found = _sweep_or_study(real) or _marked_kind(real, kind)
         if found == kind:
             return real
         if found is not None:

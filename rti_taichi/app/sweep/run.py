@@ -416,7 +416,8 @@ def _plan(infos: list[MemberInfo], folder: Path, base_yaml: Path, render: bool):
                        "returncode": 0,
                        "wall_s": round(float(summary.get("wall_s", 0.0))
                                        + float(summary.get("startup_s", 0.0)), 3)}
-            skipped.append(rec)
+            # complete: its outputs are its result (the table reads them)
+            skipped.append(dict(rec, summary_written=True))
             continue
         member_render = bool(render)
         if state == "resume":

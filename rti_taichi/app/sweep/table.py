@@ -80,13 +80,15 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
         v = sw.value(m, k)
         out[k] = json.dumps(v) if isinstance(v, (list, dict)) else v
     # a member blocked by a folder of another configuration did not run: what is in that
-    # folder is not its result; a summary.json this member's attempt did not write (it
-    # was killed) is an earlier session's
+    # folder is not its result.  Nor is anything of an attempt that wrote no summary.json
+    # (killed, refused at its start, never started): its folder's summary, diagnostics
+    # and snapshots are an earlier session's, and a row showed them next to the new
+    # status (a review's find).  A complete member skipped by the plan says it wrote.
     ran = bool(rec) and not rec.get("blocked")
-    summary = (_read_json(m.run_dir / "summary.json")
-               if ran and rec.get("summary_written", True) else None) or {}
+    measured = ran and bool(rec.get("summary_written", False))
+    summary = (_read_json(m.run_dir / "summary.json") if measured else None) or {}
     rows = []
-    if ran and (m.run_dir / "diagnostics.csv").is_file():
+    if measured and (m.run_dir / "diagnostics.csv").is_file():
         try:
             rows = output.read_csv(m.run_dir / "diagnostics.csv",
                                    ("t_star", "y_spike", "y_bubble"))
@@ -106,6 +108,9 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
     elif rec and not ran:
         g["note"] = "not run: " + ("it runs in another process" if rec["status"] == "running"
                                    else "its folder holds another configuration")
+    elif rec and not measured:
+        g["note"] = ("no result: this attempt wrote no summary.json (killed, refused at its "
+                     "start, or not started)")
     unit = g["unit"]
     out.update(a0=g["a0"], growth_measured=g["n"], growth_fit_points=g["points"],
                growth_fit=g["note"], growth_viscous=g["viscous"],
@@ -113,7 +118,7 @@ def member_row(sw: Sweep, info: MemberInfo, snap_times: list[float]) -> dict:
                growth_viscous_star=g["viscous"] * unit,
                growth_inviscid_star=g["inviscid"] * unit)
     for t in snap_times:
-        ys, yb = _snapshot_tips(m.run_dir, t, rows) if ran else (math.nan, math.nan)
+        ys, yb = _snapshot_tips(m.run_dir, t, rows) if measured else (math.nan, math.nan)
         out[f"y_spike_t{t:g}"] = ys
         out[f"y_bubble_t{t:g}"] = yb
     out["run_dir"] = m.name
