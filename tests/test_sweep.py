@@ -556,3 +556,23 @@ def test_a_run_folder_given_as_the_sweep_folder_is_named_so(tmp_path):
     res = rti("sweep", str(spec))
     assert res.returncode == 2 and "is a run folder of rti-taichi, not a sweep folder" \
         in res.stderr, res.stderr
+
+
+def test_a_resumed_member_adds_its_session_to_the_log(tmp_path):
+    """A review's find: a member killed mid-run left its last lines in a log that the
+    resume then truncated.  A resumed member's session goes after the earlier ones; the
+    record's error is read from this session's lines only."""
+    out = tmp_path / "out"
+    spec = write_sweep(tmp_path / "s.yaml", out, grid=ONE_MEMBER)
+    assert rti("sweep", str(spec)).returncode == 0
+    (name,) = [p.name for p in out.iterdir() if (p / "summary.json").is_file()]
+    log = out / "logs" / f"{name}.log"
+    first = log.read_text()
+    assert first.startswith("$ ") and first.count("$ ") == 1
+    (out / name / "summary.json").unlink()         # as if killed after its last checkpoint
+    res = rti("sweep", str(spec))
+    assert res.returncode == 0, res.stdout + res.stderr
+    text = log.read_text()
+    assert text.startswith(first) and text.count("$ ") == 2 and "--resume" in text[len(first):]
+    rec = json.loads((out / "logs" / f"{name}.json").read_text())
+    assert rec["status"] == "completed" and rec["mode"] == "resume"

@@ -98,14 +98,16 @@ def _stat_key(path: Path):
     return (st.st_ino, st.st_mtime_ns, st.st_size)
 
 
-def _open_log(path: Path) -> int:
+def _open_log(path: Path, append: bool = False) -> int:
     """The member's log, opened for writing in place (so that it can be followed while
     the member runs): never through a link (a shared sweep folder may hold one under our
     name), never over a file that is not ours.  Ours: recorded in the sweep folder's
     manifest, or -- a log whose writer was killed before recording it, or an earlier
     release's, which recorded none -- a regular file that starts as every log does,
     with the command of a member run.  A log the manifest lists as it was before (changed
-    since, by a killed member or by hand) is set aside, not truncated."""
+    since, by a killed member or by hand) is set aside, not truncated.  ``append`` (a
+    resumed member): the new session goes after the earlier ones, whose lines (the
+    interrupted session's last words) were lost to the truncation before."""
     output.inside_own_folder(path)
     if os.path.lexists(path) and not output.is_own(path) and output.was_recorded(path) \
             and not os.path.islink(path):
@@ -124,7 +126,8 @@ def _open_log(path: Path) -> int:
             head = b""
         if not (head.startswith(b"$ ") and b" -m rti_taichi run " in head):
             output.refuse_foreign(path)
-    return output.open_no_follow(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+    mode = os.O_APPEND if append else os.O_TRUNC
+    return output.open_no_follow(path, os.O_WRONLY | os.O_CREAT | mode)
 
 
 def running_elsewhere(name: str, owner: str) -> dict:
@@ -189,8 +192,10 @@ def run_member(spec: dict) -> dict:
         rec.update(status="interrupted", error="sweep interrupted before the member started",
                    returncode=None, wall_s=0.0)
         return rec
+    append = spec["mode"] == "resume"
     try:
-        fd = _open_log(log_path)
+        fd = _open_log(log_path, append)
+        start = os.fstat(fd).st_size      # this session's text begins here
     except output.DataError as exc:
         rec.update(status="failed", error=str(exc), returncode=None, wall_s=0.0)
         output.write_json(spec["record"], rec)
@@ -209,7 +214,9 @@ def run_member(spec: dict) -> dict:
                 _children.discard(proc)
     wall = time.time() - t0
     output.record(log_path)
-    text = log_path.read_text(errors="replace")
+    with open(log_path, "rb") as f:   # this session's lines (an earlier one's error is not its)
+        f.seek(start)
+        text = f.read().decode(errors="replace")
     summary = None
     after = _stat_key(sp)
     if after is not None and after != before:  # written by this attempt, not a stale one
