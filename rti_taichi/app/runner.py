@@ -179,13 +179,13 @@ class Run:
     def _write_frame(self, index: int, img: np.ndarray, data: dict, to_video: bool = True):
         from ..io.video import png_bytes
         png = png_bytes(img)
-        output.atomic_write_bytes(self.run_dir / "frames" / f"frame_{index:05d}.png", png)
+        output.atomic_write_bytes(self._frame_path(index), png)
         # the encoded frame to the observers that serve it (the live view), so that
         # watching a run costs no second encoding of each frame on the run's cores
         for obs in self.observers:
             if hasattr(obs, "frame_encoded"):
                 obs.frame_encoded(png, data["t_star"])
-        output.save_npz(self.run_dir / "frames" / f"framedata_{index:05d}.npz", **data)
+        output.save_npz(self._frame_path(index, data=True), **data)
         if to_video and self.video_writer is not None:
             self.video_writer.write(img)
 
@@ -215,16 +215,15 @@ class Run:
             self.video_writer.close()
             self.video_writer = None
             return
-        from ..io.video import encode_frames
+        from ..io.video import encode_frames, missing_frames
         # the frames of this run by name, frame_00000.png ... frame_<n-1>.png (not a glob:
         # a resumed run rewrites the frames after its checkpoint, and a gap must show)
-        frames = [self._frame_path(k) for k in range(self.frame_index)]
-        missing = [f for f in frames if not f.is_file()]
-        if missing:   # (a gap made a video with a frame left out, silently)
-            raise output.DataError(f"{missing[0]} is missing ({len(missing)} of the "
-                                   f"{len(frames)} frames): video.mp4 is not re-encoded")
-        if frames:
-            encode_frames(frames, self.run_dir / "video.mp4", fps=20)
+        problem = missing_frames(self.run_dir, self.frame_index)
+        if problem is not None:   # (a gap made a video with a frame left out, silently)
+            raise output.DataError(f"{problem}: video.mp4 is not re-encoded")
+        if self.frame_index:
+            encode_frames([self._frame_path(k) for k in range(self.frame_index)],
+                          self.run_dir / "video.mp4", fps=20)
 
     def _diagnostics(self, sim):
         """A diagnostics row and the arrays of the current state (positions r^{n+1}; the
@@ -292,14 +291,12 @@ class Run:
         video.mp4 stays as it was.  The checkpoint says whether the run renders
         (``rendered``); for a checkpoint of an earlier release, which did not say, a run
         that rendered has frame 0 on disk (it is written before the first checkpoint)."""
-        from ..io.video import frames_problem
+        from ..io.video import frames_problem, rendered
 
-        rendered = state.get("rendered")
-        if rendered is None:
-            rendered = state["frame_index"] > 0 and self._frame_path(0).exists()
-        if rendered == self.render_enabled:
+        began = rendered(self.run_dir, state)
+        if began == self.render_enabled:
             return
-        if not rendered:
+        if not began:
             self.render_enabled = False
             self.log(f"{self.run_dir} began without frames (--no-render or output.video "
                      f"false): it resumes without them")
@@ -311,6 +308,9 @@ class Run:
             return
         raise RunFolderError(f"--resume: {self.run_dir} rendered frames: resume it without "
                              f"--no-render, so that its video holds the whole run")
+
+    def _snapshot_path(self, t: float) -> Path:
+        return self.run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz"
 
     def _frame_path(self, index: int, data: bool = False) -> Path:
         from ..io.video import frame_path
@@ -326,8 +326,7 @@ class Run:
         t_star = float(state["t"]) / self.cfg.derived().time_unit
         later = [t for t in self.cfg.snapshot_times() if t > t_star + schedule.MERGE]
         targets = [self.run_dir / "diagnostics.csv", self.run_dir / "summary.json"]
-        targets += [self.run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz"
-                    for t in later]
+        targets += [self._snapshot_path(t) for t in later]
         if self.cfg.output.vtk and later:
             from ..io.vtk import snapshot_name
             targets += [self.run_dir / "vtk" / snapshot_name(t) for t in later]
@@ -620,8 +619,7 @@ class Run:
                      f"merge the times or move them apart")
 
     def _write_snapshot(self, t: float, t_star: float, arrays: dict):
-        output.save_npz(self.run_dir / "snapshots" / f"snapshot_t{time_label(t)}.npz",
-                        t_star=t_star, **arrays)
+        output.save_npz(self._snapshot_path(t), t_star=t_star, **arrays)
         if self.cfg.output.vtk:
             from ..io.vtk import write_snapshot_vtp
             write_snapshot_vtp(self.run_dir, t, arrays)

@@ -219,18 +219,33 @@ def frame_path(run_dir, index: int, data: bool = False) -> Path:
     return Path(run_dir) / "frames" / name
 
 
+def missing_frames(run_dir, n: int) -> str | None:
+    """Which of frames 0 .. n - 1 of a run folder are not there (the first, and how
+    many), or None when all are."""
+    missing = [f for f in (frame_path(run_dir, k) for k in range(n)) if not f.is_file()]
+    return f"{missing[0]} is missing ({len(missing)} of the {n} frames)" if missing else None
+
+
 def frames_problem(run_dir, n: int) -> str | None:
     """Why frames 0 .. n - 1 of a run folder cannot make its video (the first missing
     one, or a damaged one or one of another size), or None when they can."""
-    frames = [frame_path(run_dir, k) for k in range(n)]
-    missing = [f for f in frames if not f.is_file()]
-    if missing:
-        return f"{missing[0]} is missing ({len(missing)} of the {n} frames)"
-    try:
-        check_frames(frames)
-    except output.DataError as exc:
-        return str(exc)
-    return None
+    problem = missing_frames(run_dir, n)
+    if problem is None:
+        try:
+            check_frames([frame_path(run_dir, k) for k in range(n)])
+        except output.DataError as exc:
+            problem = str(exc)
+    return problem
+
+
+def rendered(run_dir, state: dict) -> bool:
+    """Did the run of a checkpoint ``state`` render frames?  As the checkpoint says
+    (``rendered``); a checkpoint of an earlier release does not say, and then a run that
+    rendered has frame 0 on disk (written before the first checkpoint)."""
+    said = state.get("rendered")
+    if said is not None:
+        return bool(said)
+    return state.get("frame_index", 0) > 0 and frame_path(run_dir, 0).exists()
 
 
 def check_frames(frames: Iterable) -> tuple | None:

@@ -448,21 +448,19 @@ def _resume_renders(run_dir: Path) -> tuple[bool, str]:
     (``rendered``; an earlier release's: frame 0 on disk), and off when its frames can
     no longer make the video (the run's own rule: runner._check_render_matches)."""
     from ...io import checkpoint
-    from ...io.video import frame_path, frames_problem
+    from ...io.video import frame_path, frames_problem, rendered
 
     try:
         found = checkpoint.latest(run_dir)
     except output.DataError:
         found = None
-    state = found[1] if found else {}
-    rendered = state.get("rendered")
-    if rendered is None:
-        rendered = frame_path(run_dir, 0).exists()
-    if rendered and state:
-        problem = frames_problem(run_dir, state["frame_index"])
-        if problem is not None:
-            return False, problem
-    return bool(rendered), ""
+    if not found:   # (the run refuses such a resume itself, whatever the flag)
+        return frame_path(run_dir, 0).exists(), ""
+    state = found[1]
+    if not rendered(run_dir, state):
+        return False, ""
+    problem = frames_problem(run_dir, state["frame_index"])
+    return problem is None, problem or ""
 
 
 def _reporter(sw: Sweep, infos: list[MemberInfo], log):
